@@ -19,6 +19,10 @@ def _print(r: dict) -> None:
             f"{f['before_stream']}, after it {f['after_stream']}, not reached {f['not_reached']})")
     c.print("received: " + ", ".join(f"{k} {v}" for k, v in r["received"].items()))
     c.print("dropped: " + ", ".join(f"{k} {v}" for k, v in r["dropped"].items()))
+    if r["bad_values"]["count"]:
+        c.print(f"skipped {r['bad_values']['count']} message(s) with impossible values, first: " +
+                "; ".join(f"{b['message']}.{b['field']} = {b['value']} at {b['t_s']:.3f} s"
+                          for b in r["bad_values"]["first"]))
     c.print("link: " + (" | ".join(f"{x['wall_s']:.1f} s {x['from']}->{x['to']}" for x in r["link_changes"]) or "-"))
     m = r["metrics"]
     if m["per_bin"]:

@@ -22,6 +22,10 @@ def _print_info(r: dict) -> None:
     c.print(f"relative altitude {r['rel_alt_m'][0]:.1f}-{r['rel_alt_m'][1]:.1f} m")
     c.print(f"gimbal attitude: {'yes' if r['has_gimbal'] else 'no'}   height above terrain: "
             f"{'yes' if r['has_terrain_alt'] else 'no'}   bad packets skipped: {r['bad_packets']}")
+    bv = r.get("bad_values") or {}
+    if bv.get("count"):
+        c.print(f"[yellow]{bv['count']} message(s) with impossible values skipped:[/] " +
+                "; ".join(f"{b['message']}.{b['field']} = {b['value']} at {b['t_s']:.3f} s" for b in bv["first"]))
     t = Table("message", "count", "rate (Hz)")
     for k, n in r["messages"].items():
         hz = r["rate_hz"].get(k)

@@ -27,9 +27,13 @@ def load_telemetry(path: str | Path, *, time_offset_s: float = 0.0) -> Telemetry
     """
     from dataclasses import replace
 
+    import math
+
     path = Path(path)
     if not path.is_file():
         raise file_error(path, "no such telemetry file")
+    if not math.isfinite(time_offset_s) or abs(time_offset_s) > 1e9:
+        raise file_error(path, f"time offset: expected a finite number of seconds, got {time_offset_s}")
     ext = path.suffix.lower()
     if ext == ".srt":
         log = read_srt(path)
@@ -43,5 +47,5 @@ def load_telemetry(path: str | Path, *, time_offset_s: float = 0.0) -> Telemetry
         log = TelemetryLog([replace(s, t_s=s.t_s - time_offset_s) for s in log.samples], path=log.path,
                            messages=log.messages, rate_hz=log.rate_hz, bad_packets=log.bad_packets,
                            t0_unix_us=log.t0_unix_us, source=log.source, frame_numbers=log.frame_numbers,
-                           focal_len_mm=log.focal_len_mm)
+                           focal_len_mm=log.focal_len_mm, bad_values=log.bad_values)
     return log

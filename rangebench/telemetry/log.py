@@ -11,6 +11,7 @@ DJI ``.SRT`` it is the subtitle start time. Video frame ``i`` of a clip at ``fps
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
@@ -25,6 +26,44 @@ log = logging.getLogger(__name__)
 
 GAP_S = 1.0  # an interval longer than this with no position is a gap
 SNAP_S = 0.5e-6  # half the tlog's time resolution
+MAX_ABS_ALT_M = 50_000.0  # no drone flies 50 km above (or below) its home: a broken value
+BAD_EXAMPLES = 5  # how many bad values are named in a report
+
+
+@dataclass
+class BadValues:
+    """Messages skipped because a field held a non-finite or impossible value: a
+    count, and the first few named (message, field, value, time)."""
+
+    count: int = 0
+    first: list[dict] = field(default_factory=list)
+
+    def note(self, message: str, field_name: str, value, t_s: float) -> None:
+        self.count += 1
+        if len(self.first) < BAD_EXAMPLES:
+            self.first.append({"message": message, "field": field_name, "value": _json_value(value),
+                               "t_s": float(t_s)})
+
+    def to_dict(self) -> dict:
+        return {"count": self.count, "first": list(self.first)}
+
+    def describe_first(self) -> str:
+        """``ATTITUDE.yaw = inf at t=1.200 s`` for the first bad value ('' when none)."""
+        if not self.first:
+            return ""
+        b = self.first[0]
+        return f"{b['message']}.{b['field']} = {b['value']} at t={b['t_s']:.3f} s"
+
+
+def _json_value(v):
+    """A value as JSON can hold it: numbers stay numbers, inf/NaN become strings."""
+    if isinstance(v, (list, tuple)):
+        return [_json_value(x) for x in v]
+    try:
+        f = float(v)
+    except (TypeError, ValueError, OverflowError):
+        return str(v)
+    return f if math.isfinite(f) else str(f)
 
 
 def _attitude_quat(s: TelemetrySample) -> np.ndarray:
@@ -67,7 +106,9 @@ class TelemetryLog:
     ``samples``: one per position message, sorted by ``t_s``. ``messages``: count per
     MAVLink message type (for SRT: ``{"SRT": n}``). ``rate_hz``: per type. ``gaps``:
     ``[start_s, end_s]`` intervals longer than 1 s with no position. ``bad_packets``:
-    damaged stretches skipped. ``t0_unix_us``: wall-clock time of ``t_s = 0`` when known.
+    damaged stretches skipped. ``bad_values``: messages (SRT: subtitles) skipped for an
+    impossible field value, ``{"count": n, "first": [{message, field, value, t_s}, ...]}``.
+    ``t0_unix_us``: wall-clock time of ``t_s = 0`` when known.
     """
 
     samples: list[TelemetrySample]
@@ -79,6 +120,7 @@ class TelemetryLog:
     source: str = "tlog"
     frame_numbers: list[int] | None = None  # SRT frame counters, one per sample
     focal_len_mm: list[float] | None = None  # SRT focal lengths, one per sample (None where absent)
+    bad_values: dict = field(default_factory=lambda: {"count": 0, "first": []})
 
     def __post_init__(self):
         self.samples = sorted(self.samples, key=lambda s: s.t_s)
@@ -163,7 +205,7 @@ class TelemetryLog:
                 "start_s": self.start_s, "end_s": self.end_s, "n_samples": len(self.samples),
                 "messages": dict(sorted(self.messages.items())), "rel_alt_m": self.rel_alt_range_m,
                 "rate_hz": dict(sorted(self.rate_hz.items())), "gaps": self.gaps,
-                "bad_packets": self.bad_packets,
+                "bad_packets": self.bad_packets, "bad_values": self.bad_values,
                 "has_gimbal": any(s.gimbal_q_wxyz is not None for s in self.samples),
                 "has_terrain_alt": any(s.terrain_alt_m is not None for s in self.samples)}
 

@@ -186,8 +186,8 @@ class PacketScan:
 
 
 def scan_packets(dec, buf, *, final: bool = True) -> tuple[PacketScan, int]:
-    """Every valid MAVLink packet in ``buf``; returns the scan and the number of bytes
-    consumed. Unlike a stream parser, a failed packet is re-scanned from the byte after
+    """Every MAVLink packet of a known message id with a valid checksum in ``buf`` (all
+    else is garbage); returns the scan and the number of bytes consumed. Unlike a stream parser, a failed packet is re-scanned from the byte after
     its magic, so garbage holding a stray magic byte cannot swallow the real packet that
     follows it. With ``final=False`` (a byte stream) a packet cut off at the end of
     ``buf`` is left unconsumed for the next call; with ``final=True`` (a datagram) it
@@ -204,7 +204,8 @@ def scan_packets(dec, buf, *, final: bool = True) -> tuple[PacketScan, int]:
         if ln is not None and i + ln <= n:
             try:
                 msg = dec.decode(bytearray(buf[i:i + ln]))
-                ok = not isinstance(msg, dialect.MAVLink_unknown) or i + ln == n or buf[i + ln] in (MAGIC_V1, MAGIC_V2)
+                # An unknown id has no checksum we could verify: random bytes, not a packet.
+                ok = not isinstance(msg, dialect.MAVLink_unknown)
             except dialect.MAVError as e:
                 if "CRC" in str(e):
                     out.crc_failures += 1

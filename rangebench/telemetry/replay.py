@@ -269,6 +269,7 @@ def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
     n = len(run.t_s)
     start = time.monotonic()
     end_reason = "all frames replayed"
+    failure = None
     i = 0
     try:
         with _live_table(cfg) as live:
@@ -305,10 +306,12 @@ def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
                 live.update(_table(rp.bins, feed, rp.counts["placed"], n))
     except KeyboardInterrupt:
         end_reason = "interrupted"
-    except BaseException:
+    except Exception as e:  # what was replayed so far is still written, then the failure is named
+        failure, end_reason = e, f"stopped at frame {i} of {n}: {e}"
+        log.debug("replay stopped", exc_info=True)
         if rec is not None and hasattr(rec, "abort"):
             rec.abort()
-        raise
+        rec = None
     finally:
         source.close()
     rp.counts["not_reached"] = n - i
@@ -318,6 +321,9 @@ def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
         _finish_rerun(rec, rp.bins, result)
         result["rerun"] = str(rec.path) if rec.path is not None else "spawn"
     write_json_atomic(run.path / "replay.json", result)
+    if failure is not None:
+        raise RangebenchError(f"replay {end_reason} (the frames replayed so far are in "
+                              f"{run.path / 'replay.json'})") from None
     return result
 
 
@@ -339,7 +345,7 @@ def _result(rp: _Replay, source, wall_s: float, end_reason: str) -> dict:
         "run": str(run.path), "telemetry": getattr(source, "device", cfg.telemetry), "speed": cfg.speed,
         "time_offset_s": cfg.time_offset_s, "end_reason": end_reason, "wall_s": wall_s,
         "received": dict(sorted(source.stats.received.items())), "packets": source.stats.packets,
-        "dropped": source.stats.dropped(),
+        "dropped": source.stats.dropped(), "bad_values": feed.streams.bad.to_dict(),
         "link_state": feed.link.state, "link_changes": feed.link.changes,
         "telemetry_span_s": [P[0], P[-1]] if P else None,
         "frames": rp.counts,

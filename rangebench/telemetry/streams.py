@@ -1,5 +1,9 @@
 """Assemble ``TelemetrySample``s from MAVLink messages, for files and live links alike.
 
+Messages are checked where they come in (``check_message``): one whose field no vehicle
+could send (inf/NaN, a latitude of 214 deg, an attitude of 1e30 rad) is skipped and
+counted in ``StreamSet.bad``, so one hostile packet cannot stop a reader or a replay.
+
 Each message type is its own time series; a sample is made at every GLOBAL_POSITION_INT
 time, with the vehicle attitude, gimbal quaternion and height above terrain read from
 their series at that time (exact when a message has that very time, interpolated
@@ -15,6 +19,7 @@ from collections import Counter
 
 from rangebench import camera as geo
 from rangebench.telemetry import mavlink as mv
+from rangebench.telemetry.log import MAX_ABS_ALT_M, BadValues
 from rangebench.types import TelemetrySample
 
 
@@ -34,6 +39,47 @@ def _lerp_at(a, b, u):
 
 def _hold_at(a, b, u):
     return a if u < 0.5 else b
+
+
+MAX_ABS_ANGLE_RAD = 2 * math.pi + 1e-3  # MAVLink angles are -pi..pi (some send yaw 0..2pi)
+
+
+def _finite_in(v, lo: float, hi: float) -> bool:
+    try:
+        return math.isfinite(v) and lo <= v <= hi
+    except (TypeError, OverflowError):
+        return False
+
+
+def check_message(m) -> tuple[str, object] | None:
+    """The first field of a MAVLink message that no vehicle could have sent (non-finite
+    or out of range) as ``(field, value)``, or None when the message is usable.
+    "Unknown" markers of the spec (lat = lon = 0, NaN / -1000 terrain, an all-zero
+    gimbal quaternion) are not bad values: the message just carries no data."""
+    typ = m.get_type()
+    if typ == "GLOBAL_POSITION_INT":
+        if not _finite_in(m.lat / 1e7, -90.0, 90.0):
+            return ("lat", m.lat / 1e7)
+        if not _finite_in(m.lon / 1e7, -180.0, 180.0):
+            return ("lon", m.lon / 1e7)
+        if not _finite_in(m.relative_alt / 1000.0, -MAX_ABS_ALT_M, MAX_ABS_ALT_M):
+            return ("relative_alt", m.relative_alt / 1000.0)
+    elif typ == "ATTITUDE":
+        for name in ("roll", "pitch", "yaw"):
+            if not _finite_in(getattr(m, name), -MAX_ABS_ANGLE_RAD, MAX_ABS_ANGLE_RAD):
+                return (name, getattr(m, name))
+    elif typ == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+        q = list(m.q)
+        if any(v != 0 for v in q):
+            if not all(_finite_in(v, -2.0, 2.0) for v in q):
+                return ("q", q)
+            if not 0.5 <= math.sqrt(sum(v * v for v in q)) <= 2.0:
+                return ("q", q)  # a rotation quaternion has norm 1
+    elif typ == "ALTITUDE":
+        a = m.altitude_terrain
+        if not math.isnan(a) and a > -1000 and not _finite_in(a, -MAX_ABS_ALT_M, MAX_ABS_ALT_M):
+            return ("altitude_terrain", a)
+    return None
 
 
 class Series:
@@ -85,13 +131,22 @@ class StreamSet:
         self.rangefinder = Series(_lerp_at)  # m, from a downward DISTANCE_SENSOR
         self.pending: list[tuple[float, object]] = []  # messages seen before the system was known
         self.newest_t = -math.inf  # newest message time of any type
+        self.bad = BadValues()  # messages skipped for an impossible field value
 
     def add(self, t_s: float, msg) -> None:
-        """File one message at time ``t_s``."""
+        """File one message at time ``t_s``; one with an impossible field value is
+        counted in ``bad`` and skipped."""
         typ = msg.get_type()
         if typ == "BAD_DATA":
             return
         self.counts[typ] += 1
+        if not _finite_in(t_s, -1e12, 1e12):
+            self.bad.note(typ, "time", t_s, 0.0)
+            return
+        bad = check_message(msg)
+        if bad is not None:
+            self.bad.note(typ, bad[0], bad[1], t_s)
+            return
         self.newest_t = max(self.newest_t, t_s)
         if self.sysid is None:
             if typ == "GLOBAL_POSITION_INT" and not (msg.lat == 0 and msg.lon == 0):
@@ -116,11 +171,11 @@ class StreamSet:
         elif typ == "ATTITUDE":
             self.att.add(t, (m.roll, m.pitch, m.yaw))
         elif typ == "GIMBAL_DEVICE_ATTITUDE_STATUS":
-            if all(math.isfinite(v) for v in m.q) and any(v != 0 for v in m.q):
+            if any(v != 0 for v in m.q):
                 self.gim.add(t, tuple(float(v) for v in m.q))
                 self.gim_earth.add(t, mv.gimbal_yaw_in_earth_frame(m.flags))
         elif typ == "ALTITUDE":
-            if math.isfinite(m.altitude_terrain) and m.altitude_terrain > -1000:
+            if not math.isnan(m.altitude_terrain) and m.altitude_terrain > -1000:
                 self.terrain.add(t, float(m.altitude_terrain))
         elif typ == "DISTANCE_SENSOR":
             if m.orientation == mv.MAV_SENSOR_ROTATION_PITCH_270 and m.min_distance <= m.current_distance <= m.max_distance:

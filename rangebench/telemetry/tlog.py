@@ -174,11 +174,17 @@ def records_to_log(records, *, path: Path | None, bad_packets: int = 0) -> Telem
         raise file_error(name, f"no position messages (GLOBAL_POSITION_INT) among {sum(counts.values())} "
                                f"MAVLink messages ({seen})")
     if not len(streams.pos):
+        if streams.bad.count:
+            raise file_error(name, f"no usable position: {streams.bad.count} message(s) had impossible values and "
+                                   f"were skipped (first: {streams.bad.describe_first()}); the rest have no GPS fix")
         raise file_error(name, "no position messages with a GPS fix (all GLOBAL_POSITION_INT have lat = lon = 0)")
+    if streams.bad.count:
+        log.warning("%s: skipped %d message(s) with impossible values (first: %s)", name, streams.bad.count,
+                    streams.bad.describe_first())
     if not len(streams.att) and not len(streams.gim):
         log.warning("%s: no ATTITUDE and no gimbal attitude: assuming a level vehicle", name)
     return TelemetryLog(streams.samples(), path=path, messages=dict(counts), rate_hz=rates(times_by_type),
-                        bad_packets=bad_packets, t0_unix_us=t0, source="tlog")
+                        bad_packets=bad_packets, t0_unix_us=t0, source="tlog", bad_values=streams.bad.to_dict())
 
 
 def read_tlog(path: str | Path) -> TelemetryLog:
