@@ -30,6 +30,16 @@ for _name in COMMAND_MODULES:
 def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging.")):
     logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    configure_output()
+
+
+def configure_output() -> None:
+    """Progress and messages of the library go to stderr: rich bars on a terminal, plain
+    lines (every ~10 s or 5 %) when stderr is a log file or a pipe."""
+    from rangebench import progress
+    from rangebench.commands._common import err_console
+
+    progress.configure(progress.ConsoleReporter(err_console))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -50,7 +50,7 @@ def tiny(tmp_path_factory):
     r = run_cli("scenes", "render", cfg, "--size", "320x180", "--frames", "10", "--out", foot, "--json")
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
-    return {"cfg": cfg, "root": foot, "cli": res, "render_s": time.perf_counter() - t0}
+    return {"cfg": cfg, "root": foot, "cli": res, "render_s": time.perf_counter() - t0, "stderr": r.stderr}
 
 
 @pytest.fixture(scope="module")
@@ -419,3 +419,11 @@ user:
     assert json.loads(r.stdout)["color_stats"]["noise_sigma_dn"] == 2.0
     r = run_cli("scenes", "info", tiny["cfg"], "--size", "640x360", "--out", tiny["root"])
     assert r.returncode == 1 and "not rendered yet" in r.stderr
+
+
+def test_render_progress_lines_without_a_terminal(tiny):
+    """stderr of the CLI is a pipe here: the render prints plain progress lines (10 frames: one per 10 %)."""
+    lines = [ln for ln in tiny["stderr"].splitlines() if ln.startswith("render tiny 320x180:")]
+    assert lines[0] == "render tiny 320x180: 0/10 frames (0%)"
+    assert len(lines) == 1 + 10 + 1, tiny["stderr"]
+    assert "ETA" in lines[5] and lines[-1].startswith("render tiny 320x180: done 10/10 frames in ")

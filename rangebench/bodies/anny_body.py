@@ -102,7 +102,9 @@ def build_anny_asset(path: str | Path = ASSET_PATH) -> Path:
     import anny
     from rangebench.runio import atomic_path
 
-    log.info("building the anny model (first time: minutes)")
+    from rangebench import progress
+
+    progress.message("building the anny body model (first time only: minutes; cached afterwards)")
     model = anny.Anny()
     faces = model.get_triangular_faces().cpu().numpy().astype(np.int32)
     labels = list(model.bone_labels)

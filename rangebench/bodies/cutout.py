@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rangebench import progress as reporting
 from rangebench.errors import RangebenchError, file_error
 from rangebench.types import COCO_SKELETON, INTENTS
 
@@ -321,7 +322,7 @@ def _read_plate(path: Path, shape) -> np.ndarray:
 def extract_cutout(video: str | Path, out: str | Path, *, intent: str, seg_model: str | Path | None = None,
                    pose_model: str | Path | None = None, height_m: float = 1.75, max_frames: int | None = None,
                    method: str = "auto", source: str | None = None, background: str | Path | None = None,
-                   margin: float = 0.08, progress=None) -> dict:
+                   margin: float = 0.08, show_progress: bool = True) -> dict:
     """Extract a cutout folder from a clip of one person (see the module docstring).
     Returns ``{"out", "n_frames", "size", "mask_method", "detected_frames"}``."""
     import cv2
@@ -339,23 +340,20 @@ def extract_cutout(video: str | Path, out: str | Path, *, intent: str, seg_model
         raise RangebenchError(f"--height: expected a person's height in metres (0.5..2.5), got {height_m}")
     info = probe(video)
     n = info["n_frames"] if max_frames is None else min(info["n_frames"], max_frames)
-    task = progress.add_task("cutout: decode", total=n) if progress is not None else None
     frames = []
-    for _, f in iter_frames(video, 0, n):
-        frames.append(f)
-        if task is not None:
-            progress.advance(task)
+    with reporting.task("cutout: decode", n, enabled=show_progress) as bar:
+        for _, f in iter_frames(video, 0, n):
+            frames.append(f)
+            bar.advance()
     if not frames:
         raise file_error(video, "has no frames")
     H, W = frames[0].shape[:2]
     det = load_detector(DetectorConfig(model=None if pose_model is None else str(pose_model), conf=0.3))
-    if task is not None:
-        progress.update(task, description="cutout: pose", completed=0)
     dets = []
-    for i in range(0, len(frames), 8):
-        dets.extend(det.predict(frames[i:i + 8], imgsz=_imgsz(W, H)))
-        if task is not None:
-            progress.advance(task, len(frames[i:i + 8]))
+    with reporting.task("cutout: pose", len(frames), enabled=show_progress) as bar:
+        for i in range(0, len(frames), 8):
+            dets.extend(det.predict(frames[i:i + 8], imgsz=_imgsz(W, H)))
+            bar.advance(len(frames[i:i + 8]))
     boxes, kps, found = _pick_track(dets, W, H)
     seg = _SegMasker(Path(seg_model)) if seg_model is not None and method in ("auto", "seg") else None
     bg, masks = None, None
@@ -371,14 +369,12 @@ def extract_cutout(video: str | Path, out: str | Path, *, intent: str, seg_model
             if method == "auto" and background is None and _coverage(masks, boxes) < 0.25:
                 log.info("the person stays in place (median background holds them): using GrabCut")
                 used, masks = "grabcut", None
-    if task is not None:
-        progress.update(task, description=f"cutout: mask ({used})", completed=0)
     if masks is None:
         masks = []
-        for t, f in enumerate(frames):
-            masks.append(seg(f, boxes[t]) if used == "seg" else _mask_grabcut(f, boxes[t], kps[t]))
-            if task is not None:
-                progress.advance(task)
+        with reporting.task(f"cutout: mask ({used})", len(frames), enabled=show_progress) as bar:
+            for t, f in enumerate(frames):
+                masks.append(seg(f, boxes[t]) if used == "seg" else _mask_grabcut(f, boxes[t], kps[t]))
+                bar.advance()
     # one crop box for the clip: the union of the masks and boxes, plus a margin
     ys, xs = np.nonzero(np.any(np.stack(masks), axis=0))
     if len(xs) == 0:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rangebench import progress
 from rangebench.types import Motion
 
 
@@ -34,7 +35,7 @@ def background(width: int, height: int, seed: int = 0, horizon: float = 0.45, pa
 def render_clip(motion: Motion, out: str | Path, *, body: str = "anny", width_px: int = 480, height_px: int = 480,
                 distance_m: float = 4.5, cam_height_m: float = 1.5, yaw_rad: float = math.radians(200),
                 hfov_deg: float = 45.0, height_m: float = 1.75, seed: int = 0, plate_out: str | Path | None = None,
-                path: bool = True, progress=None) -> dict:
+                path: bool = True, show_progress: bool = True) -> dict:
     """Render ``motion`` on ``body`` seen from a static camera ``distance_m`` away into
     an H.264 mp4 over a static backdrop (``plate_out``: also write the backdrop alone as
     a PNG, the clean plate for background subtraction). Returns ``{"out", "n_frames", "size", "body",
@@ -55,9 +56,9 @@ def render_clip(motion: Motion, out: str | Path, *, body: str = "anny", width_px
         import cv2
 
         cv2.imwrite(str(plate_out), bg[..., ::-1])
-    task = progress.add_task("render", total=posed.n_frames) if progress is not None else None
     heights = []
-    with Renderer() as r, VideoWriter(out, motion.fps, width_px, height_px, crf=18) as w:
+    with Renderer() as r, VideoWriter(out, motion.fps, width_px, height_px, crf=18) as w, \
+            progress.task(f"render {Path(out).name}", posed.n_frames, enabled=show_progress) as bar:
         for t in range(posed.n_frames):
             frame = bg.copy()
             got = render_character(r, posed, t, [0.0, 0.0, 0.0], yaw_rad, cam, pose, light)
@@ -70,8 +71,7 @@ def render_clip(motion: Motion, out: str | Path, *, body: str = "anny", width_px
                 ys = np.flatnonzero(res.rgba[..., 3].any(1))
                 heights.append(float(ys[-1] - ys[0] + 1))
             w.write(frame)
-            if task is not None:
-                progress.advance(task)
+            bar.advance()
     return {"out": str(out), "n_frames": posed.n_frames, "size": [width_px, height_px], "body": body,
             "person_px": float(np.median(heights)) if heights else 0.0}
 
@@ -79,10 +79,8 @@ def render_clip(motion: Motion, out: str | Path, *, body: str = "anny", width_px
 def render_preview(motion_path: str | Path, out: str | Path, *, body: str = "anny", size_px: int = 480) -> dict:
     """``rangebench avatars preview``: a motion file on a body, three-quarter view."""
     from rangebench.bodies.motions import load_motion
-    from rangebench.commands._common import progress
 
     m = load_motion(motion_path)
-    with progress(transient=True) as bar:
-        r = render_clip(m, out, body=body, width_px=size_px, height_px=size_px, progress=bar)
+    r = render_clip(m, out, body=body, width_px=size_px, height_px=size_px)
     r.update(motion=str(motion_path), intent=m.intent, fps=m.fps)
     return r

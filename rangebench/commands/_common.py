@@ -1,4 +1,4 @@
-"""Helpers shared by the CLI commands: one-JSON-object output, errors, progress."""
+"""Helpers shared by the CLI commands: one-JSON-object output, errors, the stderr console."""
 
 from __future__ import annotations
 
@@ -45,11 +45,3 @@ def parse_size(text: str, what: str = "--size") -> tuple[int, int]:
         return w, h
     except ValueError:
         raise RangebenchError(f"{what}: expected WIDTHxHEIGHT such as 3840x2160, got {text!r}") from None
-
-
-def progress(**kw):
-    """A rich progress bar on stderr (transient in non-interactive use)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, **kw)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from rangebench.commands._common import JSON_OPTION, emit, out_console, progress
+from rangebench.commands._common import JSON_OPTION, emit, out_console
 from rangebench.errors import RangebenchError
 
 sub = typer.Typer(help="Characters: the ten intent motions, body previews, person cutouts.", no_args_is_help=True)
@@ -73,10 +73,9 @@ def cutout_cmd(
     """Extract an RGBA person cutout with keypoints from a video of one person."""
     from rangebench.bodies.cutout import extract_cutout
 
-    with progress(transient=True) as bar:
-        r = extract_cutout(video, out, intent=intent, seg_model=seg_model, pose_model=pose_model,
-                           height_m=height_m, max_frames=max_frames, method=method, source=source,
-                           background=background, progress=bar)
+    r = extract_cutout(video, out, intent=intent, seg_model=seg_model, pose_model=pose_model,
+                       height_m=height_m, max_frames=max_frames, method=method, source=source,
+                       background=background)
     emit(r, as_json, lambda r: out_console.print(f"wrote cutout {r['out']} ({r['n_frames']} frames, mask: {r['mask_method']})"))
 
 

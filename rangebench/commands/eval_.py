@@ -107,7 +107,7 @@ def register(app: typer.Typer) -> None:
         det = DetectorConfig(model=model, backend=backend, imgsz=imgsz, conf=conf, batch=batch)
         opts = EvalOptions(run=Path(run), bins=bins, detector=det, tiles=tiles, stride=stride, protocol=protocol,
                            intent_model=intent_model, intent=intent, rerun=not no_rerun, seed=seed,
-                           reuse_detections=not no_cache, progress=not as_json or err_console.is_terminal)
+                           reuse_detections=not no_cache, progress=True)
         result = run_eval(opts)
         if result["detections_cached"] and not as_json:
             err_console.print(f"reused {Path(result['run']) / 'detections.json'} (same model, backend, tiles, stride)")

@@ -7,7 +7,8 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from rangebench.commands._common import JSON_OPTION, emit, out_console, progress
+from rangebench import progress
+from rangebench.commands._common import JSON_OPTION, emit, out_console
 from rangebench.errors import RangebenchError
 
 sub = typer.Typer(help="Train and evaluate the dual-task intent classifiers (classify + forecast, c10).",
@@ -17,15 +18,27 @@ MODEL_HELP = "cnn_lstm (default, the shipped one), lstm, transformer or mlp."
 
 
 class _Bars:
-    """One progress task per label on a shared rich progress bar."""
+    """One progress task per label (``rangebench.progress``), closed when it is complete or at exit."""
 
-    def __init__(self, bar):
-        self.bar, self.tasks = bar, {}
+    def __init__(self):
+        self.tasks, self.done = {}, {}
 
-    def __call__(self, label: str, done: int, total: int) -> None:
+    def __call__(self, label: str, done: int, total: int, unit: str = "windows") -> None:
         if label not in self.tasks:
-            self.tasks[label] = self.bar.add_task(label, total=total)
-        self.bar.update(self.tasks[label], completed=done)
+            self.tasks[label], self.done[label] = progress.start(label, total, unit=unit), 0
+        t = self.tasks[label]
+        t.advance(done - self.done[label])
+        self.done[label] = done
+        if done >= total:
+            t.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for t in self.tasks.values():
+            t.close()
+        return False
 
 
 @sub.command("train")
@@ -52,13 +65,15 @@ def train_cmd(
     if model not in MODEL_NAMES:
         raise RangebenchError(f"--model: expected one of {', '.join(MODEL_NAMES)}, got {model!r}")
     out = out or runs_root() / "intent" / f"{model}-seed{seed}.pt"
-    with progress(transient=True) as bar:
-        bars = _Bars(bar)
-        ep_task = bar.add_task(f"training {model}", total=epochs)
+    with _Bars() as bars:
+        def on_data(done: int, total: int) -> None:
+            bars("training windows", done, total)
+            if done >= total:  # the epochs start now
+                bars(f"training {model}", 0, epochs, "epochs")
+
         net, info = train_recipe(model, epochs=epochs, seed=seed, n_motions_per_class=n_motions,
-                                 views_per_motion=views, lr=lr, batch_size=batch_size,
-                                 on_data=lambda d, t: bars("training windows", d, t),
-                                 on_epoch=lambda e, row: bar.update(ep_task, completed=e))
+                                 views_per_motion=views, lr=lr, batch_size=batch_size, on_data=on_data,
+                                 on_epoch=lambda e, row: bars(f"training {model}", e, epochs, "epochs"))
         clf = IntentClassifier(net, {"classes": INTENTS, "window": net.window, "horizon": net.horizon,
                                      "model": model})
         report = evaluate_classifier(clf, seed=eval_seed, n_motions_per_class=eval_motions, views_per_motion=3,
@@ -105,8 +120,7 @@ def eval_cmd(
 
     clf = load_classifier(checkpoint)
     out = out or runs_root() / "intent-eval" / f"{Path(clf.path).stem}-seed{seed}"
-    with progress(transient=True) as bar:
-        bars = _Bars(bar)
+    with _Bars() as bars:
         report = evaluate_classifier(clf, seed=seed, n_motions_per_class=n_motions, views_per_motion=views,
                                      keypoints=keypoints,
                                      on_progress=lambda name, d, t: bars(f"held-out windows ({name})", d, t))

@@ -17,6 +17,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
+from rangebench import progress as reporting
 from rangebench.detect.backend import PoseDetector, PreparedBatch
 from rangebench.detect.tiling import TileConfig, merge_detections, tile_grid
 from rangebench.errors import RangebenchError, file_error
@@ -157,13 +158,7 @@ def sweep_video(detector: PoseDetector, video_path: str | Path, tile_cfg: TileCo
 
     worker = threading.Thread(target=produce, name="sweep-decode", daemon=True)
     worker.start()
-    bar = None
-    if progress:
-        from rangebench.commands._common import progress as make_progress
-
-        bar = make_progress(transient=True)
-        bar.start()
-        task = bar.add_task(f"sweep {Path(video_path).name}", total=len(wanted))
+    bar = reporting.start(f"sweep {Path(video_path).name}", len(wanted), enabled=progress)
     seen = 0
     try:
         while True:
@@ -175,8 +170,7 @@ def sweep_video(detector: PoseDetector, video_path: str | Path, tile_cfg: TileCo
             i, prep = item
             dets = run_prepared(detector, prep, tile_cfg)
             seen += 1
-            if bar is not None:
-                bar.advance(task)
+            bar.advance()
             yield i, dets
     finally:
         stop.set()
@@ -185,7 +179,6 @@ def sweep_video(detector: PoseDetector, video_path: str | Path, tile_cfg: TileCo
                 q.get_nowait()
             except queue.Empty:
                 worker.join(timeout=0.05)
-        if bar is not None:
-            bar.stop()
+        bar.close()
     if seen < len(wanted):
         raise file_error(video_path, f"ended after {seen} of {len(wanted)} requested frames (truncated video?)")

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rangebench import runio
+from rangebench import progress, runio
 from rangebench.errors import RangebenchError
 from rangebench.evaluate.binning import parse_bins
 from rangebench.evaluate.coco import oks_ap
@@ -234,12 +234,17 @@ def _load_intent(opts: EvalOptions):
 
 
 def _apply_intent(rows: list[dict], clf, seq_intent, series_frames: dict[tuple[int, int], tuple[list[int], list]],
-                  dets_by_frame) -> None:
+                  dets_by_frame, show_progress: bool = False) -> None:
     """Fill ``intent_pred``/``c10`` of each row from its per-frame detections."""
-    for r in rows:
-        key = (r["sequence"], r["character_id"])
-        if key not in series_frames:
-            continue
+    with progress.task("intent", len(rows), unit="characters", enabled=show_progress) as bar:
+        for r in rows:
+            bar.advance()
+            _row_intent(r, clf, seq_intent, series_frames, dets_by_frame)
+
+
+def _row_intent(r: dict, clf, seq_intent, series_frames, dets_by_frame) -> None:
+    key = (r["sequence"], r["character_id"])
+    if key in series_frames:
         fs, det_idx = series_frames[key]
         T = len(fs)
         xy, conf, present = np.zeros((T, 17, 2)), np.zeros((T, 17)), np.zeros(T, bool)
@@ -422,7 +427,7 @@ def run_eval(opts: EvalOptions) -> dict:
         tracks_doc = {"tracker": tracker, "central_track": {str(f): track.get(f) for f in frames},
                       "distance_m": {str(f): v for f, v in dist.items()}}
     if clf is not None:
-        _apply_intent(rows, clf, seq_intent, per_char, dets)
+        _apply_intent(rows, clf, seq_intent, per_char, dets, opts.progress)
     timings["metrics_s"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 
 from rangebench import camera as geo
-from rangebench import runio
+from rangebench import progress, runio
 from rangebench.errors import RangebenchError
 from rangebench.place import groundtruth as gtmod
 from rangebench.place.plan import PLAN_HEIGHT_M, SequenceSpan, _facing_camera_yaw
@@ -95,7 +95,6 @@ def plan_resort(cfg, scene) -> tuple[int, int, list]:
 def run_resort(cfg, scene, folder: Path, plan, *, show_progress: bool = True,
                on_sequence_done: Callable[[int], None] | None = None, debug: Callable | None = None) -> dict:
     """Render one clip per intent (``plan`` from ``plan_resort``) into ``folder``; resumable per clip."""
-    from rangebench.commands._common import progress as progress_bar
     from rangebench.place.run import SEGMENTS, Placer, finish_common
 
     n, per_clip, plans = plan
@@ -105,16 +104,15 @@ def run_resort(cfg, scene, folder: Path, plan, *, show_progress: bool = True,
     t0 = time.perf_counter()
     rendered = 0
     try:
-        with progress_bar(disable=not show_progress) as bar:
-            task = bar.add_task(f"place {scene.name}", total=len(plans) * n)
+        with progress.task(f"place {scene.name}", total=len(plans) * n, enabled=show_progress) as bar:
             for k, (p, path) in enumerate(plans):
                 part_path, video_path = seg / f"clip_{k:04d}.json", seg / f"clip_{k:04d}.mp4"
                 if part_path.exists() and video_path.exists():
-                    bar.advance(task, n)
+                    bar.skip(n)
                     continue
-                bar.update(task, description=f"place {scene.name} clip {k + 1}/{len(plans)} ({p.intent})")
+                bar.update(description=f"place {scene.name} clip {k + 1}/{len(plans)} ({p.intent})")
                 part = placer.render_sequence(
-                    SequenceSpan(k, 0, n), [p], video_path, debug=debug, progress_cb=lambda: bar.advance(task),
+                    SequenceSpan(k, 0, n), [p], video_path, debug=debug, progress_cb=bar.advance,
                     frame_offset=k * n, sequence_of=lambda g, k=k: k * per_clip + (g - k * n) // L,
                     paths={p.character_id: path}, video_name=f"composite_{k}.mp4")
                 runio.write_json_atomic(part_path, part, indent=None)

@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 
 from rangebench import camera as geo
-from rangebench import runio
+from rangebench import progress, runio
 from rangebench.errors import RangebenchError
 from rangebench.place import groundtruth as gtmod
 from rangebench.place.blend import FootageLook
@@ -318,8 +318,6 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
     use it to simulate a kill); ``debug(frame, source_rgb, composite_rgb, pairs, drawn)``
     sees every composited frame.
     """
-    from rangebench.commands._common import progress as progress_bar
-
     t0 = time.perf_counter()
     if scene is None:
         from rangebench.scenes import load_scene_config, open_scene
@@ -364,17 +362,16 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
     cpu0 = time.process_time()  # all threads of the process (decode, llvmpipe, x264): load-independent cost
     n_rendered = 0
     try:
-        with progress_bar(disable=not show_progress) as bar:
-            task = bar.add_task(f"place {scene.name}", total=len(spans) * L)
+        with progress.task(f"place {scene.name}", total=len(spans) * L, enabled=show_progress) as bar:
             for span, placements in zip(spans, plan):
                 part_path = seg / f"seq_{span.index:04d}.json"
                 video_path = seg / f"seq_{span.index:04d}.mp4"
                 if part_path.exists() and video_path.exists():
-                    bar.advance(task, L)
+                    bar.skip(L)
                     continue
-                bar.update(task, description=f"place {scene.name} seq {span.index + 1}/{len(spans)}")
+                bar.update(description=f"place {scene.name} seq {span.index + 1}/{len(spans)}")
                 part = placer.render_sequence(span, placements, video_path, debug=debug,
-                                              progress_cb=lambda: bar.advance(task))
+                                              progress_cb=bar.advance)
                 runio.write_json_atomic(part_path, part, indent=None)
                 n_rendered += span.frame_stop - span.frame_start
                 if on_sequence_done is not None:

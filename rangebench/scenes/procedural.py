@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from rangebench import camera as geo
+from rangebench import progress as reporting
 from rangebench.runio import atomic_path, write_json_atomic
 from rangebench.scenes import world as W
 from rangebench.types import CameraModel, CameraPose, TelemetrySample
@@ -354,13 +355,7 @@ def render_scene(cfg, folder: Path, *, size: tuple[int, int] | None = None, n_fr
     timings = {"ground_s": 0.0, "objects_s": 0.0, "sensor_s": 0.0, "encode_s": 0.0}
     blur_lengths = []
     stats_acc = []
-    bar = None
-    if progress:
-        from rangebench.commands._common import progress as mk_progress
-
-        bar = mk_progress(transient=True)
-        bar.start()
-        task = bar.add_task(f"render {cfg.name} {cam.width_px}x{cam.height_px}", total=n)
+    bar = reporting.start(f"render {cfg.name} {cam.width_px}x{cam.height_px}", n, enabled=progress)
     try:
         with Renderer() as rr, VideoWriter(folder / "clip.mp4", cfg.fps, cam.width_px, cam.height_px,
                                            bitrate_bps=int(bitrate), gop=int(round(cfg.fps)), preset="veryfast") as vw:
@@ -390,13 +385,11 @@ def render_scene(cfg, folder: Path, *, size: tuple[int, int] | None = None, n_fr
                 timings["objects_s"] += tc - tb
                 timings["sensor_s"] += td - tc
                 timings["encode_s"] += te - td
-                if bar is not None:
-                    bar.advance(task)
+                bar.advance()
             loop_s = time.perf_counter() - t_loop
             loop_cpu_s = time.process_time() - cpu_loop
     finally:
-        if bar is not None:
-            bar.stop()
+        bar.close()
     write_tlog(folder / "clip.tlog", samples)
     write_json_atomic(folder / "camera.json", {**cam.to_dict(), "geo_ref": {
         "lat_deg": ref.lat_deg, "lon_deg": ref.lon_deg, "ground_alt_m": ref.ground_alt_m}})

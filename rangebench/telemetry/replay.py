@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from rangebench import camera as geo
+from rangebench import progress
 from rangebench.errors import RangebenchError, file_error
 from rangebench.telemetry.log import GAP_S, SNAP_S, interpolate
 from rangebench.telemetry.live import LOST_AFTER_S, STALE_AFTER_S, LiveFeed, open_source
@@ -368,13 +369,12 @@ class _NoLive:
 
 
 def _live_table(cfg: ReplayConfig):
-    if not cfg.show_table:
+    console = progress.current().console
+    if not cfg.show_table or console is None:
         return _NoLive()
     from rich.live import Live
 
-    from rangebench.commands._common import err_console
-
-    return Live(console=err_console, refresh_per_second=2, transient=False)
+    return Live(console=console, refresh_per_second=2, transient=False)
 
 
 def _open_rerun(cfg: ReplayConfig, run: _Run):

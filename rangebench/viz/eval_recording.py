@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import logging
 import math
-from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 
+from rangebench import progress
 from rangebench.types import PoseDetections
 from rangebench.viz.recording import (DET, GT, SOURCE_COLORS, VIDEO, Recording, default_blueprint,
                                       open_recording)
@@ -78,16 +78,12 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
         _log_world(rec, run)
         W, H = run.camera.width_px, run.camera.height_px
         rec.log_tile_grid(tile_grid(W, H, tile_cfg.tile_px, tile_cfg.overlap_px))
-        from rangebench.commands._common import progress
-
         intent_of = {(int(r["sequence"]), int(r["character_id"])): r for r in rows or [] if "character_id" in r}
         for (seq, cid), r in intent_of.items():
             c10 = r.get("c10")
             if r.get("intent_pred") and c10 is not None and np.isfinite(c10):
                 rec.log_scalar(f"intent/c10/c{cid}", float(c10), frame=int(r.get("first_frame", 0)))
-        bar = progress() if show_progress else nullcontext()
-        with bar as p:
-            task = p.add_task("rerun", total=len(frames)) if show_progress else None
+        with progress.task(f"rerun {Path(path).name}", len(frames), enabled=show_progress) as bar:
             for f in frames:
                 d = dets_by_frame.get(f, PoseDetections.empty())
                 labels = list(d.source)
@@ -115,8 +111,7 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
                 if run.gt is not None:
                     rec.log_scalar("frame/n_visible_characters", n_vis, frame=f)
                     rec.log_scalar("frame/matched_fraction", n_match / n_vis if n_vis else math.nan, frame=f)
-                if task is not None:
-                    p.advance(task)
+                bar.advance()
         for e in table:
             lo = e["lo_m"]
             for m in BAR_METRICS:
