@@ -26,6 +26,8 @@ def evaluated(tmp_path_factory):
     facts = build_run(run, n_frames=6)
     r = run_cli("eval", "--run", run, "--bins", BINS, "--no-full-frame", "--json", timeout=300)
     assert r.returncode == 0, r.stderr
+    # stderr is a pipe: the sweep reports plain progress lines (6 frames: start, one per frame, end)
+    assert len([ln for ln in r.stderr.splitlines() if ln.startswith("sweep ")]) == 1 + 6 + 1, r.stderr
     return root, run, facts, json.loads(r.stdout)
 
 
@@ -141,3 +143,24 @@ def test_rebin_from_cache_gives_the_same_numbers(evaluated):
 
     assert json.loads(to_json(again["bins"])) == first["bins"]
     assert json.loads(to_json(again["summary"])) == first["summary"]
+
+
+def test_eval_closing_lines(evaluated):
+    from rangebench.commands.eval_ import closing_lines
+
+    _, run, _, res = evaluated
+    drop, kpts, files = closing_lines(res)
+    for s, v in res["summary"]["series"].items():
+        rng = v["drop_below_range_m"]
+        assert (f"{s} at {rng:.0f} m" if rng is not None else f"{s} not within the bins") in drop
+    assert files == f"figure {run / 'figure.png'}; recording {run / 'run.rrd'} (rangebench view {run})"
+    # the keypoints are those of the bin holding the drop range
+    fake = {"run": "/r", "outputs": ["figure.png"],
+            "summary": {"series": {"avatar": {"drop_below_range_m": 54.2, "drop_below_range_ci_m": [48.0, 61.0]},
+                                   "cutout": {"drop_below_range_m": None, "drop_below_range_ci_m": [None, None]}}},
+            "bins": [{"series": "avatar", "bin": "40-50", "lo_m": 40.0, "hi_m": 50.0, "visible_keypoints": 9.0},
+                     {"series": "avatar", "bin": "50-60", "lo_m": 50.0, "hi_m": 60.0, "visible_keypoints": 6.25}]}
+    assert closing_lines(fake) == ["detection rate falls below 0.5: avatar at 54 m (95% CI 48-61 m); cutout not "
+                                   "within the bins",
+                                   "keypoints with conf > 0.5 there: avatar 6.2 of 17 (50-60 m bin); cutout —",
+                                   "figure /r/figure.png"]

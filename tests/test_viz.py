@@ -70,6 +70,18 @@ def test_recording_read_back_and_verify(tmp_path):
         assert ents[static]["static"], static
     ok, text = R.verify_rrd(rrd)
     assert ok, text
+    # labels: keypoint names are not drawn (every keypoint entity has show_labels false)
+    # but the annotation context still names the 17 keypoints for hover
+    shown = R.component_values(rrd, "Points2D:show_labels")
+    kpt_ents = [e for e in ents if "/kpts/" in e]
+    assert len(kpt_ents) == 4 and all(e in shown for e in kpt_ents)
+    assert all(v == [False] for e in kpt_ents for v in shown[e] if v is not None)
+    assert shown["/world/camera/image/gt/feet"][0] == [False]  # the box carries the character's one label
+    ctx = R.component_values(rrd, "AnnotationContext:context")["/"][0]
+    names = [k["label"] for k in ctx[0][0]["class_description"]["keypoint_annotations"]]
+    assert names[0] == "nose" and names[-1] == "right_ankle" and len(names) == 17
+    det_labels = [v for v in R.component_values(rrd, "Boxes2D:labels")["/world/camera/image/det/boxes"] if v]
+    assert det_labels[0] == ["0.90", "0.90"]  # detections: the score only
 
 
 def test_recording_abort_leaves_no_file(tmp_path):
@@ -121,10 +133,61 @@ def test_viewer_env_puts_a_working_ffmpeg_first_on_path():
     assert " h264 " in out  # the viewer decodes the H.264 AssetVideo with it
 
 
-def test_intent_label_shows_prediction_truth_and_c10():
-    from rangebench.viz.eval_recording import _intent_label
+def test_character_label_is_one_compact_line():
+    from rangebench.viz.eval_recording import character_label
 
-    assert _intent_label(None) == "" and _intent_label({"intent_pred": None}) == ""
-    assert _intent_label({"intent_pred": "go away", "intent": "go away", "c10": 0.8}) == " | intent: go away ✓ c10 0.80"
-    assert _intent_label({"intent_pred": "dancing", "intent": "laughing", "c10": float("nan")}) == \
-        " | intent: dancing ✗ true: laughing"
+    a = {"character_id": 3, "source": "avatar", "distance_m": 41.6}
+    assert character_label(a, None, None) == "c3 avatar 42 m"
+    assert character_label(a, True, {"intent_pred": None}) == "c3 avatar 42 m · detected"
+    assert character_label(a, True, {"intent_pred": "go away", "intent": "go away", "c10": 0.8}) == \
+        "c3 avatar 42 m · detected · go away ✓"
+    assert character_label(a, False, {"intent_pred": "dancing", "intent": "laughing"}) == \
+        "c3 avatar 42 m · missed · dancing ✗ (is laughing)"
+
+
+def _close_d50_bins():
+    bins = []
+    for lo, hi, lab in ((0, 25, "0-25"), (25, 50, "25-50"), (50, 75, "50-75"), (75, float("inf"), "75+")):
+        for s in ("avatar", "cutout"):
+            bins.append({"bin": lab, "lo_m": lo, "hi_m": hi, "series": s})
+    return bins
+
+
+def test_d50_labels_never_overlap():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rangebench.viz.figures import d50_markers
+
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), layout="constrained")  # park_figure's layout
+    axes[0].set_xlim(-0.6, 3.6)  # four bins, as park_figure sets it
+    texts = d50_markers(axes[0], {"avatar": 54.0, "cutout": 50.2, "x": float("nan")}, _close_d50_bins())
+    fig.draw_without_rendering()
+    r = fig.canvas.get_renderer()
+    a, b = (t.get_window_extent(r) for t in texts)
+    assert [t.get_text() for t in texts] == ["50 m", "54 m"]
+    assert a.x0 < b.x1 and b.x0 < a.x1  # side by side they would overlap ...
+    assert not a.overlaps(b)  # ... so the second sits above the first
+    # far apart ranges stay on the marker line
+    fig2, ax2 = plt.subplots(layout="constrained")
+    t1, t2 = d50_markers(ax2, {"avatar": 10.0, "cutout": 80.0}, _close_d50_bins())
+    assert t1.xyann == t2.xyann == (4, 6)
+    plt.close(fig)
+    plt.close(fig2)
+
+
+def test_single_character_bins_are_hollow():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rangebench.viz.figures import mark_single_bins
+
+    fig, ax = plt.subplots()
+    line = mark_single_bins(ax, np.arange(4), np.array([1.0, 0.8, np.nan, 0.3]), np.array([3, 1, 1, 1]), "tab:blue", "o")
+    assert list(line.get_xdata()) == [1, 3] and line.get_markerfacecolor() == "white"  # the NaN bin has no marker
+    assert mark_single_bins(ax, np.arange(2), np.array([1.0, 0.5]), np.array([2, 3]), "tab:blue", "o") is None
+    plt.close(fig)

@@ -57,6 +57,38 @@ def print_result(r: dict) -> None:
                   str(v["n_characters"]))
     c.print(t)
     c.print(f"outputs in {r['run']}: {', '.join(r['outputs'])}  ({r['timings']['total_s']:.1f} s)")
+    c.print()
+    for line in closing_lines(r):
+        c.print(line, highlight=False, markup=False)
+
+
+def _bin_at(bins: list[dict], series: str, range_m: float) -> dict | None:
+    return next((e for e in bins if e["series"] == series and e["lo_m"] <= range_m
+                 and (e["hi_m"] is None or range_m < e["hi_m"])), None)
+
+
+def closing_lines(r: dict) -> list[str]:
+    """The three lines a user wants first: per series the range where the detection rate
+    falls below 0.5, the visible keypoints in that range's bin, and where the figure and
+    the recording are."""
+    drops, kpts = [], []
+    for s, v in r["summary"]["series"].items():
+        rng, ci = v["drop_below_range_m"], v["drop_below_range_ci_m"]
+        if rng is None or not math.isfinite(rng):
+            drops.append(f"{s} not within the bins")
+            kpts.append(f"{s} —")
+            continue
+        ci_txt = f" (95% CI {ci[0]:.0f}-{ci[1]:.0f} m)" if ci[0] is not None and math.isfinite(ci[0]) else ""
+        drops.append(f"{s} at {rng:.0f} m{ci_txt}")
+        e = _bin_at(r["bins"], s, rng)
+        kpts.append(f"{s} {_f(e['visible_keypoints'], 1)} of 17 ({e['bin']} m bin)" if e else f"{s} —")
+    run = Path(r["run"])
+    files = [f"figure {run / 'figure.png'}"]
+    if "run.rrd" in r["outputs"]:
+        files.append(f"recording {run / 'run.rrd'} (rangebench view {run})")
+    return ["detection rate falls below 0.5: " + "; ".join(drops),
+            "keypoints with conf > 0.5 there: " + "; ".join(kpts),
+            "; ".join(files)]
 
 
 def register(app: typer.Typer) -> None:

@@ -49,13 +49,19 @@ def _log_world(rec: Recording, run) -> None:
 
 
 def _intent_label(row: dict | None) -> str:
-    """`` | intent: come to me (true: go away) c10 0.80`` for a classified character."""
+    """``" · go away ✓"`` or ``" · dancing ✗ (is laughing)"`` for a classified character."""
     if not row or not row.get("intent_pred"):
         return ""
-    c10 = row.get("c10")
-    ok = "✓" if row.get("intent_pred") == row.get("intent") else f"✗ true: {row.get('intent')}"
-    c10_txt = f" c10 {float(c10):.2f}" if c10 is not None and np.isfinite(c10) else ""
-    return f" | intent: {row['intent_pred']} {ok}{c10_txt}"
+    ok = "✓" if row.get("intent_pred") == row.get("intent") else f"✗ (is {row.get('intent')})"
+    return f" · {row['intent_pred']} {ok}"
+
+
+def character_label(ann: dict, detected: bool | None, row: dict | None) -> str:
+    """The one label drawn per character: ``"c3 avatar 42 m · detected · go away ✓"``
+    (``detected`` None: not known for this frame, left out)."""
+    head = f"c{ann.get('character_id', '?')} {ann.get('source', '')} {float(ann.get('distance_m', math.nan)):.0f} m"
+    found = "" if detected is None else (" · detected" if detected else " · missed")
+    return head + found + _intent_label(row)
 
 
 def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame: dict[int, PoseDetections],
@@ -86,21 +92,16 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
         with progress.task(f"rerun {Path(path).name}", len(frames), enabled=show_progress) as bar:
             for f in frames:
                 d = dets_by_frame.get(f, PoseDetections.empty())
-                labels = list(d.source)
+                rec.log_pose_detections(DET, f, d)
                 m = matches.get(f)
-                if m is not None and run.gt is not None:
-                    for ai, j in zip(m.ann_idx, m.det_idx):
-                        if j >= 0:  # which character this detection was matched to, and its distance
-                            a = run.gt.annotations[ai]
-                            labels[j] += f" = c{a.get('character_id', '?')} {float(a.get('distance_m', math.nan)):.0f} m"
-                rec.log_pose_detections(DET, f, d, extra_labels=labels)
+                found = None if m is None else {int(ai) for ai, j in zip(m.ann_idx, m.det_idx) if j >= 0}
                 n_vis = n_match = 0
                 if run.gt is not None:
                     idx, xyxy, kxy, vis = run.gt.frame_arrays(f)
                     anns = [run.gt.annotations[i] for i in idx]
-                    labels = [f"c{a.get('character_id', '?')} {a.get('source', '')} {float(a.get('distance_m', math.nan)):.1f} m"
-                              + _intent_label(intent_of.get((int(a.get("sequence", 0)), int(a.get("character_id", -1)))))
-                              for a in anns]
+                    labels = [character_label(a, None if found is None else int(i) in found,
+                                              intent_of.get((int(a.get("sequence", 0)), int(a.get("character_id", -1)))))
+                              for i, a in zip(idx, anns)]
                     feet = [a.get("foot_px", [(b[0] + b[2]) / 2, b[3]]) for a, b in zip(anns, xyxy)]
                     rec.log_ground_truth(f, xyxy, kxy, vis, labels, feet,
                                          keys=[f"c{a.get('character_id', i)}" for i, a in enumerate(anns)])

@@ -54,6 +54,7 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
             n_tot = int(np.sum([b["n_characters"] for b in bins if b["series"] == s]))
             ax.errorbar(x + off, v, yerr=err, color=color, marker=marker, ms=5, lw=1.6, capsize=3,
                         label=f"{name} (n={n_tot})")
+            mark_single_bins(ax, x + off, v, n, color, marker)
         ax.set_xticks(x, labels, rotation=45, ha="right")
         ax.set_xlim(-0.6, len(labels) - 0.4)
         ax.set_xlabel("slant range to the foot point (m)")
@@ -76,15 +77,9 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
                              va="top", transform=axes[0].get_xaxis_transform())
     axes[0].text(1.0, 1.01, "n per bin", fontsize=7, ha="right", va="bottom", color="0.4",
                  transform=axes[0].transAxes)
-    if threshold_range:
-        for s, r in threshold_range.items():
-            if r is not None and np.isfinite(r):
-                # the marker sits at its fractional bin position so it lines up with the curve
-                pos = _range_to_x(r, bins)
-                color = SERIES_STYLE.get(s, ("tab:gray",))[0]
-                axes[0].plot([pos], [0.5], marker="v", color=color, ms=10, ls="none")
-                axes[0].annotate(f"{r:.0f} m", (pos, 0.5), textcoords="offset points", xytext=(4, 6), color=color)
+    d50_markers(axes[0], threshold_range or {}, bins)
     handles, names = axes[0].get_legend_handles_labels()
+    handles, names = handles + _key_handles(axes), names + [h.get_label() for h in _key_handles(axes)]
     # one legend under the panels, so that it never hides a marker
     fig.legend(handles, names, loc="outside lower center", ncol=max(len(names), 1), fontsize=10, frameon=False)
     fig.suptitle(f"{title} ({subtitle})" if subtitle else title)
@@ -92,6 +87,68 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return Path(path)
+
+
+def mark_single_bins(ax, x, v, n, color, marker):
+    """Redraw the markers of bins with one character hollow: a point without statistical
+    weight must look like one. Returns the Line2D (None when no bin has n = 1)."""
+    one = (np.asarray(n) == 1) & np.isfinite(v)
+    if not one.any():
+        return None
+    return ax.plot(np.asarray(x)[one], np.asarray(v)[one], ls="none", marker=marker, ms=6, mfc="white", mec=color,
+                   mew=1.4, zorder=3, gid="n1")[0]
+
+
+def d50_markers(ax, threshold_range: dict, bins: list[dict]) -> list:
+    """One ▼ per series at the range where its detection rate drops below 0.5, on the
+    0.5 line at its fractional bin position, labelled ``"54 m"`` in the series colour.
+    Labels that would overlap are stacked upwards (checked with the renderer's text
+    bounding boxes), so close ranges stay readable. Returns the label Text objects."""
+    texts = []
+    for s, r in sorted(threshold_range.items(), key=lambda kv: (kv[1] is None, kv[1] or 0.0)):
+        if r is None or not np.isfinite(r):
+            continue
+        pos = _range_to_x(r, bins)
+        color = SERIES_STYLE.get(s, ("tab:gray",))[0]
+        ax.plot([pos], [0.5], marker="v", color=color, ms=10, ls="none", gid="d50")
+        texts.append(ax.annotate(f"{r:.0f} m", (pos, 0.5), textcoords="offset points", xytext=(4, 6), color=color,
+                                 fontsize=9))
+    _unoverlap(ax.figure, texts)
+    return texts
+
+
+def _unoverlap(fig, texts, pad_pt: float = 2.0) -> None:
+    """Move each text up (in offset points) until its box overlaps none placed before it."""
+    if len(texts) < 2:
+        return
+    fig.draw_without_rendering()  # run the layout engine first: positions as saved
+    renderer = fig.canvas.get_renderer()
+    placed = []
+    for t in texts:
+        for _ in range(len(texts) + 1):
+            bb = t.get_window_extent(renderer)
+            hit = next((p for p in placed if bb.overlaps(p)), None)
+            if hit is None:
+                break
+            dy_pt = (hit.y1 - bb.y0) * 72.0 / fig.dpi + pad_pt
+            x0, y0 = t.xyann
+            t.xyann = (x0, y0 + dy_pt)
+        placed.append(t.get_window_extent(renderer))
+
+
+def _key_handles(axes) -> list:
+    """Legend entries for the figure's marks that are not series: the D50 ▼ and hollow n = 1 markers."""
+    from matplotlib.lines import Line2D
+
+    out = []
+    gids = {ln.get_gid() for ax in axes for ln in ax.get_lines()}
+    if "d50" in gids:
+        out.append(Line2D([], [], ls="none", marker="v", color="0.3", ms=8,
+                          label="range where the detection rate drops below 0.5"))
+    if "n1" in gids:
+        out.append(Line2D([], [], ls="none", marker="o", mfc="white", mec="0.3", ms=6,
+                          label="hollow: one character in the bin"))
+    return out
 
 
 def _range_to_x(r_m: float, bins: list[dict]) -> float:

@@ -18,6 +18,11 @@ look the same everywhere):
 Timelines: ``frame`` (sequence, composite frame index), ``time`` (duration, seconds of
 the clip) and ``range_m`` (sequence, lower bin edge in metres, for per-bin metrics).
 
+Labels: one per character (its ground-truth box: id, series, distance, detected or
+missed, intent) and a score per detection; keypoint names are not drawn
+(``show_labels=False``) but the annotation context still names each keypoint on hover,
+and so do the 3D character anchors.
+
 Keypoints are logged one instance per entity (``.../kpts/<slot>``, ground truth
 ``.../gt/kpts/c<character id>``) because the viewer draws skeleton edges between all
 points of one entity that share a class id; an entity that a frame no longer uses is
@@ -141,11 +146,12 @@ class Recording:
 
     def log_character_anchors(self, anchors_m, labels: Sequence[str], sources: Sequence[str] | None = None,
                               frame: int | None = None) -> None:
-        """Characters' ground anchors (n, 3) as labelled 3D points; static unless ``frame``
-        is given (a sequence's placements at its first frame)."""
+        """Characters' ground anchors (n, 3) as 3D points, coloured by series, labelled on
+        hover only (drawn, the labels of distant characters pile up); static unless
+        ``frame`` is given (a sequence's placements at its first frame)."""
         a = np.atleast_2d(np.asarray(anchors_m, float))
         colors = [SOURCE_COLORS.get(s, (200, 200, 200)) for s in (sources or ["avatar"] * len(a))]
-        arch = rr.Points3D(a, labels=list(labels), colors=colors, radii=0.4)
+        arch = rr.Points3D(a, labels=list(labels), colors=colors, radii=0.4, show_labels=False)
         if frame is None:
             self.stream.log(CHARACTERS, arch, static=True)
         else:
@@ -201,21 +207,21 @@ class Recording:
                 self.stream.log(f"{entity}/{key}", rr.Clear(recursive=False))
                 continue
             self.stream.log(f"{entity}/{key}", rr.Points2D(kpt_xy_px[i, k], keypoint_ids=k,
-                                                            class_ids=PERSON_CLASS_ID, colors=[color], radii=2.0))
+                                                            class_ids=PERSON_CLASS_ID, colors=[color], radii=2.0,
+                                                            show_labels=False))
         for key in sorted(self._keys.get(entity, set()) - set(keys)):
             self.stream.log(f"{entity}/{key}", rr.Clear(recursive=False))
         self._keys[entity] = set(keys)
 
     def log_pose_detections(self, entity: str, frame: int, dets: PoseDetections, kpt_conf_min: float = 0.5,
                             color=DET_COLOR, extra_labels: Sequence[str] | None = None) -> None:
-        """Detections of one frame: boxes (label = track id, score, provenance) at
-        ``entity/boxes`` and keypoints with confidence > ``kpt_conf_min`` at
-        ``entity/kpts/<slot>``. ``entity`` is e.g. ``DET``."""
+        """Detections of one frame: boxes labelled with their score (plus ``extra_labels[i]``
+        when given, e.g. replay's live distance) at ``entity/boxes`` and keypoints with
+        confidence > ``kpt_conf_min`` at ``entity/kpts/<slot>``. ``entity`` is e.g. ``DET``."""
         self.set_frame(frame)
         labels = []
         for i in range(len(dets)):
-            tid = int(dets.track_id[i])
-            lab = (f"#{tid} " if tid >= 0 else "") + f"{dets.score[i]:.2f}"
+            lab = f"{dets.score[i]:.2f}"
             if extra_labels is not None and extra_labels[i]:
                 lab += f" {extra_labels[i]}"
             labels.append(lab)
@@ -230,10 +236,11 @@ class Recording:
 
     def log_ground_truth(self, frame: int, xyxy_px, kpt_xy_px, kpt_vis, labels: Sequence[str],
                          foot_px=None, entity: str = GT, keys: Sequence | None = None) -> None:
-        """Ground truth of one frame: boxes (n, 4) with labels (e.g. ``"c3 avatar 42.1 m"``),
-        keypoints (n, 17, 2) with COCO visibility (n, 17) (v > 0 drawn) and foot points
-        (n, 2) as the per-frame distance labels. ``keys`` (n,): per-person keypoint entity
-        names (e.g. ``"c3"``), stable across frames; default the instance index."""
+        """Ground truth of one frame: boxes (n, 4) with labels (e.g. ``"c3 avatar 42 m"``,
+        the one label drawn per character), keypoints (n, 17, 2) with COCO visibility
+        (n, 17) (v > 0 drawn) and foot points (n, 2) (the label on hover only). ``keys``
+        (n,): per-person keypoint entity names (e.g. ``"c3"``), stable across frames;
+        default the instance index."""
         self.set_frame(frame)
         xyxy = np.asarray(xyxy_px, float).reshape(-1, 4)
         kxy = np.asarray(kpt_xy_px, float).reshape(-1, 17, 2)
@@ -244,7 +251,8 @@ class Recording:
                                                           class_ids=[PERSON_CLASS_ID] * len(xyxy)))
             if foot_px is not None:
                 self.stream.log(f"{entity}/feet", rr.Points2D(np.asarray(foot_px, float).reshape(-1, 2),
-                                                              labels=list(labels), colors=[GT_COLOR], radii=3.0))
+                                                              labels=list(labels), colors=[GT_COLOR], radii=3.0,
+                                                              show_labels=False))
         else:
             self.stream.log(f"{entity}/boxes", rr.Clear(recursive=False))
             self.stream.log(f"{entity}/feet", rr.Clear(recursive=False))
@@ -285,15 +293,23 @@ class Recording:
 
 
 def default_blueprint(bar_charts: Iterable[str] = ()) -> "rrb.Blueprint":
-    """Video with overlays (2D) | 3D world with the camera | per-frame metric plots,
-    per-bin bar charts (``metrics/bins/<name>`` entities) and the summary text."""
-    tabs = [rrb.TimeSeriesView(origin=f"{METRICS}/frame", name="per frame")]
-    tabs += [rrb.BarChartView(origin=f"{METRICS}/bins/{b}", name=b.replace("_", " ")) for b in bar_charts]
-    tabs.append(rrb.TextDocumentView(origin="summary", name="summary"))
+    """Left: the drone video with its overlays, per-frame counts below it. Right: the
+    summary text (the answer in words), the per-bin bar charts (``metrics/bins/<name>``
+    entities, one tab each) and the 3D world with the camera's flight path."""
+    bars = [rrb.BarChartView(origin=f"{METRICS}/bins/{b}", name=b.replace("_", " ").replace("/", " · "))
+            for b in bar_charts]
+    right = [rrb.TextDocumentView(origin="summary", name="summary")]
+    if bars:
+        right.append(rrb.Tabs(*bars))
+    right.append(rrb.Spatial3DView(origin="world", name="3D: flight path (grey), characters (dots)"))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(origin=IMAGE, name="drone video"),
-            rrb.Vertical(rrb.Spatial3DView(origin="world", name="world"), rrb.Tabs(*tabs)),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin=IMAGE, name="drone video: green = ground truth, red = detections"),
+                rrb.TimeSeriesView(origin=f"{METRICS}/frame", name="per frame"),
+                row_shares=[4, 1],
+            ),
+            rrb.Vertical(*right, row_shares=[2, 2, 3] if bars else [2, 3]),
             column_shares=[3, 2],
         ),
         collapse_panels=True,
@@ -361,6 +377,22 @@ def read_entities(path: str | Path) -> dict[str, dict]:
         e["timelines"].update(chunk.timeline_names)
     for e in out.values():
         e["timelines"] = sorted(e["timelines"])
+    return out
+
+
+def component_values(path: str | Path, component: str) -> dict[str, list]:
+    """``{entity_path: [value per row, ...]}`` of one component column of a recording,
+    e.g. ``"Points2D:show_labels"`` or ``"Boxes2D:labels"`` (rows without it: None)."""
+    from rerun.chunk import RrdReader
+
+    path = Path(path)
+    if not path.exists():
+        raise file_error(path, "recording not found")
+    out: dict[str, list] = {}
+    for chunk in RrdReader(path).stream():
+        rb = chunk.to_record_batch()
+        if component in rb.schema.names:
+            out.setdefault(chunk.entity_path, []).extend(rb.column(component).to_pylist())
     return out
 
 
