@@ -127,8 +127,11 @@ class Renderer:
         w, h = int(w), int(h)
         scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0],
                                ambient_light=[light.ambient] * 3)
-        for m in (prepared if prepared is not None else [_to_pyrender_mesh(m) for m in meshes]):
-            scene.add(m)
+        nodes = [scene.add(m) for m in (prepared if prepared is not None else [_to_pyrender_mesh(m) for m in meshes])]
+        # pyrender keeps mesh nodes in a set and draws them in its (address-dependent)
+        # order; where two meshes meet at equal depth the first drawn wins. Drawing in the
+        # order given makes a render the same in every process.
+        scene._mesh_nodes = _NodesInOrder(nodes)
         pcam = pyrender.IntrinsicsCamera(fx=cam.fx, fy=cam.fy, cx=cam.cx - x0, cy=cam.cy - y0,
                                          znear=znear_m, zfar=zfar_m)
         T = np.eye(4)
@@ -174,6 +177,18 @@ class Renderer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class _NodesInOrder(list):
+    """The set interface pyrender's ``Scene`` uses for its mesh nodes, in insertion order."""
+
+    def add(self, node) -> None:
+        if node not in self:
+            self.append(node)
+
+    def discard(self, node) -> None:
+        if node in self:
+            self.remove(node)
 
 
 def vertex_normals(vertices_m: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from rangebench.commands._common import JSON_OPTION, emit, out_console, parse_size
+from rangebench.commands._workers import RAY_OPTION, WORKERS_OPTION, workers_from_cli
 
 sub = typer.Typer(help="Drone scenes: list them, render procedural footage (cached under footage/NAME/).",
                   no_args_is_help=True)
@@ -44,6 +45,7 @@ def render_cmd(name: str = typer.Argument(..., help="Scene name (scenes/NAME.yam
                                              help="Render this many sequences instead (the paper's Park clip: 63)."),
                out: Path = typer.Option(None, "--out", help="Footage root (default footage/); writes OUT/NAME/KEY/."),
                force: bool = typer.Option(False, "--force", help="Render again even when cached."),
+               workers: int = WORKERS_OPTION, ray: str = RAY_OPTION,
                as_json: bool = JSON_OPTION):
     """Render (or re-render) a procedural scene; a cached render is reused unless --force."""
     from rangebench.errors import RangebenchError
@@ -57,7 +59,8 @@ def render_cmd(name: str = typer.Argument(..., help="Scene name (scenes/NAME.yam
         if frames is not None:
             raise RangebenchError("give --frames or --sequences, not both")
         frames = sequences * cfg.sequence_length
-    foot = open_scene(cfg, size=wh, frames=frames, force=force, root=out, progress=True)
+    foot = open_scene(cfg, size=wh, frames=frames, force=force, root=out, progress=True,
+                      workers=workers_from_cli(workers, ray))
     res = foot.info()
     res["timings"] = foot.meta.get("timings", {})
     res["cached"] = not foot.rendered_now

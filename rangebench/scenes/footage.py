@@ -276,7 +276,7 @@ def is_rendered(folder: Path) -> bool:
 
 def open_scene(name_or_path, *, size: tuple[int, int] | None = None, frames: int | None = None,
                render: bool = True, progress: bool = True, force: bool = False,
-               root: str | Path | None = None) -> SceneFootage:
+               root: str | Path | None = None, workers=None) -> SceneFootage:
     """Open a scene's footage by name (``scenes/<name>.yaml``), config path, or an
     already loaded ``SceneConfig``.
 
@@ -284,7 +284,8 @@ def open_scene(name_or_path, *, size: tuple[int, int] | None = None, frames: int
     the config) and cached under ``footage/<name>/<key>/`` where ``key`` hashes the
     config, size, frame count and renderer version; ``force`` re-renders. With
     ``render=False`` a missing render is an error. User scenes are checked (clip,
-    telemetry coverage, mask size) and opened in place."""
+    telemetry coverage, mask size) and opened in place. ``workers`` (a
+    ``rangebench.schedule.Workers``) shards a render over processes or a Ray cluster."""
     cfg = name_or_path if isinstance(name_or_path, SceneConfig) else load_scene_config(name_or_path)
     if cfg.kind == "user":
         from rangebench.scenes.user import UserFootage
@@ -304,7 +305,7 @@ def open_scene(name_or_path, *, size: tuple[int, int] | None = None, frames: int
     tmp = folder.with_name(f".{folder.name}.{os.getpid()}.partial")
     shutil.rmtree(tmp, ignore_errors=True)
     try:
-        render_scene(cfg, tmp, size=size, n_frames=frames, progress=progress)
+        render_scene(cfg, tmp, size=size, n_frames=frames, progress=progress, workers=workers)
         if is_rendered(folder) and not force:
             log.info("%s: another process finished the same render first; using it", folder)
         else:

@@ -9,6 +9,7 @@ index (i, j) covers [i, i+1) x [j, j+1) in ``uv_px`` and its centre is (i+0.5, j
 from __future__ import annotations
 
 import logging
+import shutil
 import time
 from pathlib import Path
 
@@ -28,6 +29,7 @@ HAZE_M = 2500.0  # extinction length of the atmosphere
 SKY_HORIZON = np.array([204, 214, 224], np.float32)
 SKY_ZENITH = np.array([96, 140, 198], np.float32)
 BAND_ROWS = 32
+RENDER_UNIT_FRAMES = 20  # frames per unit of a sharded render (~30 s of work at 4K, 0.5 GB raw)
 DETAIL_MAX_LEVEL = 7  # detail mip level (64 cm texels) beyond which it is averaged out
 
 
@@ -273,6 +275,19 @@ class Sensor:
         self.vignette_strength = 0.18
         g = 1 - self.vignette_strength * r2 ** 1.5
         self.vignette = cv2.merge([np.round(g * 128).astype(np.uint8)] * 3)
+        self._rng_state0 = rng.bit_generator.state
+        self._at_frame = 0
+
+    def seek(self, frame: int) -> None:
+        """Put the noise stream where it is before ``frame`` in a render from frame 0
+        (two draws per frame), so a frame range renders the same pixels on any worker."""
+        if frame == self._at_frame:
+            return
+        self.rng.bit_generator.state = self._rng_state0
+        if self.noise_pos is not None:
+            for _ in range(int(frame)):
+                self.rng.integers(0, self.margin, 2)
+        self._at_frame = int(frame)
 
     def kernel(self, flow_px: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Separable blur (kx, ky): the lens Gaussian convolved with a box along each axis
@@ -299,6 +314,7 @@ class Sensor:
             oy, ox = (int(v) for v in self.rng.integers(0, self.margin, 2))
             img = cv2.add(img, self.noise_pos[oy:oy + h, ox:ox + w])
             img = cv2.subtract(img, self.noise_neg[oy:oy + h, ox:ox + w])
+        self._at_frame += 1
         return img, length
 
 
@@ -326,81 +342,253 @@ def image_flow_px(cam: CameraModel, a: CameraPose, b: CameraPose) -> np.ndarray:
 # ----------------------------------------------------------------------------- render
 
 def render_scene(cfg, folder: Path, *, size: tuple[int, int] | None = None, n_frames: int | None = None,
-                 progress: bool = True) -> dict:
+                 progress: bool = True, workers=None) -> dict:
     """Render a procedural scene into ``folder`` (clip.mp4, clip.tlog, camera.json,
-    world.npz, scene.json last). Returns the scene.json content."""
-    from rangebench.render import Light, Renderer
-    from rangebench.telemetry import write_tlog
-    from rangebench.video import VideoWriter
+    world.npz, scene.json last). Returns the scene.json content.
 
+    With parallel ``workers`` (a ``rangebench.schedule.Workers``) frame ranges of
+    ``sequence_length`` frames are rendered by the workers into raw frame files, which
+    this process encodes in frame order with the same encoder as a serial render: the
+    clip is byte-identical for any number of workers."""
+    from rangebench.schedule import SERIAL
+
+    workers = workers or SERIAL
     t_start = time.perf_counter()
-    pc = cfg.procedural
-    cam_full = cfg.camera.model()
-    cam = cam_full if size is None else cam_full.scaled(*size)
-    n = int(n_frames or cfg.n_frames or cfg.sequence_length)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    ref = geo.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg, cfg.geo.ground_alt_m)
-    samples = flight_samples(cfg, n, ref)
-    poses = [geo.pose_from_telemetry(s, ref) for s in samples]
-    t0 = time.perf_counter()
-    world = W.generate(pc)
-    t_world = time.perf_counter() - t0
-    rng = np.random.default_rng(pc.seed + 99)
-    scale = cam.width_px / cam_full.width_px
-    sensor = Sensor(pc.sensor, cam, scale, rng)
-    ground = GroundRenderer(world, cam, seed=pc.seed)
-    light = Light(direction_world=tuple(world.sun_direction_world), intensity=3.9, ambient=W.SHADOW_FACTOR)
-    bitrate = max(1e6, pc.sensor.bitrate_mbps * 1e6 * (cam.width_px * cam.height_px) / (cam_full.width_px * cam_full.height_px))
-    timings = {"ground_s": 0.0, "objects_s": 0.0, "sensor_s": 0.0, "encode_s": 0.0}
-    blur_lengths = []
-    stats_acc = []
+    job = _RenderJob.get(cfg, size, n_frames)
+    n, cam = job.n, job.cam
     bar = reporting.start(f"render {cfg.name} {cam.width_px}x{cam.height_px}", n, enabled=progress)
+    t_loop = time.perf_counter()
+    cpu_loop = time.process_time()
     try:
-        with Renderer() as rr, VideoWriter(folder / "clip.mp4", cfg.fps, cam.width_px, cam.height_px,
-                                           bitrate_bps=int(bitrate), gop=int(round(cfg.fps)), preset="veryfast") as vw:
-            tiles = _ObjectTiles(world, cam)
-            t_loop = time.perf_counter()
-            cpu_loop = time.process_time()
-            for i, pose in enumerate(poses):
-                ta = time.perf_counter()
-                img = ground.render(pose)
-                ground.draw_markers(img, pose, pc.markers)
-                tb = time.perf_counter()
-                for vp, in_view in tiles.tiles_with_objects(pose):
-                    res = rr.render([], cam, pose, viewport=vp, light=light, prepared=in_view)
-                    _composite_objects(img, res, vp)
-                tc = time.perf_counter()
-                nxt = poses[i + 1] if i + 1 < n else poses[i]
-                prv = poses[i - 1] if i > 0 else poses[i]
-                flow = image_flow_px(cam, prv, nxt) / (2 if 0 < i < n - 1 else 1)
-                img, blen = sensor.apply(img, flow)
-                blur_lengths.append(blen)
-                if i % max(1, n // 8) == 0:
-                    stats_acc.append(_image_stats(img))
-                td = time.perf_counter()
-                vw.write(img)
-                te = time.perf_counter()
-                timings["ground_s"] += tb - ta
-                timings["objects_s"] += tc - tb
-                timings["sensor_s"] += td - tc
-                timings["encode_s"] += te - td
-                bar.advance()
-            loop_s = time.perf_counter() - t_loop
-            loop_cpu_s = time.process_time() - cpu_loop
+        if workers.parallel:
+            acc = _render_sharded(job, folder, workers, bar)
+        else:
+            acc = _render_serial(job, folder, bar)
     finally:
         bar.close()
-    write_tlog(folder / "clip.tlog", samples)
-    write_json_atomic(folder / "camera.json", {**cam.to_dict(), "geo_ref": {
+        _RenderJob._cache.clear()  # the world is large; the footage reopens what it needs
+    loop_s = time.perf_counter() - t_loop
+    loop_cpu_s = time.process_time() - cpu_loop + acc.pop("worker_cpu_s", 0.0)
+    _write_scene_files(job, folder)
+    meta = _scene_meta(job, acc, loop_s, loop_cpu_s, time.perf_counter() - t_start, workers)
+    write_json_atomic(folder / "scene.json", meta)
+    log.info("rendered %s: %d frames at %dx%d, %.2f frames/s", cfg.name, n, cam.width_px, cam.height_px,
+             n / loop_s if loop_s else 0)
+    return meta
+
+
+class _RenderJob:
+    """Everything a render of one (config, size, frames) needs, built once per process
+    (world generation takes seconds at 4K): poses, world, sensor, ground renderer."""
+
+    _cache: dict = {}
+
+    @classmethod
+    def get(cls, cfg, size, n_frames) -> "_RenderJob":
+        key = (cfg.model_dump_json(), None if size is None else tuple(size), n_frames)
+        if key not in cls._cache:
+            cls._cache.clear()  # one job per process at a time: a 4K world is large
+            cls._cache[key] = cls(cfg, size, n_frames)
+        return cls._cache[key]
+
+    def __init__(self, cfg, size, n_frames):
+        from rangebench.render import Light
+
+        self.cfg = cfg
+        pc = cfg.procedural
+        self.cam_full = cfg.camera.model()
+        self.cam = self.cam_full if size is None else self.cam_full.scaled(*size)
+        self.n = int(n_frames or cfg.n_frames or cfg.sequence_length)
+        self.ref = geo.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg, cfg.geo.ground_alt_m)
+        self.samples = flight_samples(cfg, self.n, self.ref)
+        self.poses = [geo.pose_from_telemetry(s, self.ref) for s in self.samples]
+        t0 = time.perf_counter()
+        self.world = W.generate(pc)
+        self.t_world = time.perf_counter() - t0
+        rng = np.random.default_rng(pc.seed + 99)
+        self.sensor = Sensor(pc.sensor, self.cam, self.cam.width_px / self.cam_full.width_px, rng)
+        self.ground = GroundRenderer(self.world, self.cam, seed=pc.seed)
+        self.light = Light(direction_world=tuple(self.world.sun_direction_world), intensity=3.9,
+                           ambient=W.SHADOW_FACTOR)
+        full_px = self.cam_full.width_px * self.cam_full.height_px
+        self.bitrate = max(1e6, pc.sensor.bitrate_mbps * 1e6 * (self.cam.width_px * self.cam.height_px) / full_px)
+        self.tiles = _ObjectTiles(self.world, self.cam)
+
+    def writer(self, path: Path):
+        from rangebench.video import VideoWriter
+
+        return VideoWriter(path, self.cfg.fps, self.cam.width_px, self.cam.height_px, bitrate_bps=int(self.bitrate),
+                           gop=int(round(self.cfg.fps)), preset="veryfast")
+
+    def frames(self, rr, start: int, stop: int):
+        """Yield ``(i, rgb (H, W, 3) uint8, blur_px, stats or None, (ground_s, objects_s, sensor_s))``
+        for frames ``start..stop-1``, equal to those of a render of all frames."""
+        pc, poses, n = self.cfg.procedural, self.poses, self.n
+        self.sensor.seek(start)
+        for i in range(start, stop):
+            pose = poses[i]
+            ta = time.perf_counter()
+            img = self.ground.render(pose)
+            self.ground.draw_markers(img, pose, pc.markers)
+            tb = time.perf_counter()
+            for vp, in_view in self.tiles.tiles_with_objects(pose):
+                res = rr.render([], self.cam, pose, viewport=vp, light=self.light, prepared=in_view)
+                _composite_objects(img, res, vp)
+            tc = time.perf_counter()
+            nxt = poses[i + 1] if i + 1 < n else poses[i]
+            prv = poses[i - 1] if i > 0 else poses[i]
+            flow = image_flow_px(self.cam, prv, nxt) / (2 if 0 < i < n - 1 else 1)
+            img, blen = self.sensor.apply(img, flow)
+            stats = _image_stats(img) if i % max(1, n // 8) == 0 else None
+            td = time.perf_counter()
+            yield i, img, blen, stats, (tb - ta, tc - tb, td - tc)
+
+
+def _new_acc() -> dict:
+    return {"timings": {"ground_s": 0.0, "objects_s": 0.0, "sensor_s": 0.0, "encode_s": 0.0},
+            "blur": [], "stats": [], "units": []}
+
+
+def _render_serial(job: _RenderJob, folder: Path, bar) -> dict:
+    from rangebench.render import Renderer
+
+    acc = _new_acc()
+    t = acc["timings"]
+    with Renderer() as rr, job.writer(folder / "clip.mp4") as vw:
+        for i, img, blen, stats, (g, o, s) in job.frames(rr, 0, job.n):
+            te = time.perf_counter()
+            vw.write(img)
+            t["encode_s"] += time.perf_counter() - te
+            t["ground_s"] += g
+            t["objects_s"] += o
+            t["sensor_s"] += s
+            acc["blur"].append(blen)
+            if stats is not None:
+                acc["stats"].append(stats)
+            bar.advance()
+    return acc
+
+
+def render_units(job: _RenderJob, unit_dir: Path) -> list:
+    """The ``schedule.Unit`` s of a sharded render: ranges of ``RENDER_UNIT_FRAMES``
+    frames (the encode is in frame order in one process, so the unit size never changes
+    the clip)."""
+    from rangebench.schedule import Unit
+
+    L = RENDER_UNIT_FRAMES
+    out = []
+    for a in range(0, job.n, L):
+        b = min(job.n, a + L)
+        out.append(Unit(f"frames {a}-{b - 1}", render_frame_range,
+                        (job.cfg, _size_of(job), job.n, a, b, str(unit_dir / f"frames_{a:06d}.npy")), b - a))
+    return out
+
+
+def _size_of(job: _RenderJob):
+    return None if job.cam is job.cam_full else (job.cam.width_px, job.cam.height_px)
+
+
+def render_frame_range(cfg, size, n_frames: int, start: int, stop: int, out_path: str) -> dict:
+    """Worker side of a sharded render: frames ``start..stop-1`` of the render of
+    ``n_frames`` frames into a raw ``(stop - start, H, W, 3)`` uint8 ``.npy`` at
+    ``out_path`` (renamed into place when complete); returns blur lengths, image
+    statistics and stage times of those frames."""
+    from rangebench.render import Renderer
+
+    job = _RenderJob.get(cfg, size, n_frames)
+    out_path = Path(out_path)
+    acc = {"ground_s": 0.0, "objects_s": 0.0, "sensor_s": 0.0}
+    blur, stats = [], []
+    cpu0 = time.process_time()
+    with atomic_path(out_path) as tmp:
+        arr = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8,
+                                        shape=(stop - start, job.cam.height_px, job.cam.width_px, 3))
+        with Renderer() as rr:
+            for i, img, blen, st, (g, o, s) in job.frames(rr, start, stop):
+                arr[i - start] = img
+                blur.append(blen)
+                if st is not None:
+                    stats.append(st)
+                acc["ground_s"] += g
+                acc["objects_s"] += o
+                acc["sensor_s"] += s
+        arr.flush()
+        del arr
+    return {"start": start, "stop": stop, "blur": blur, "stats": stats, "timings": acc,
+            "cpu_s": time.process_time() - cpu0}
+
+
+def _render_sharded(job: _RenderJob, folder: Path, workers, bar) -> dict:
+    """Workers render frame ranges; this process encodes them in frame order as they arrive."""
+    from rangebench.schedule import run_units
+
+    unit_dir = folder / ".units"
+    units = render_units(job, unit_dir)
+    acc = _new_acc()
+    acc["worker_cpu_s"] = 0.0
+    t = acc["timings"]
+    done: dict[int, object] = {}
+    state = {"next": 0}
+    order = {u.key: k for k, u in enumerate(units)}
+    with job.writer(folder / "clip.mp4") as vw:
+        def encode_ready():
+            while state["next"] in done:
+                k = state["next"]
+                r = done.pop(k)
+                path = Path(units[k].args[-1])
+                te = time.perf_counter()
+                frames = np.load(path, mmap_mode="r")
+                for f in frames:
+                    vw.write(np.asarray(f))
+                del frames
+                t["encode_s"] += time.perf_counter() - te
+                path.unlink()
+                state["next"] = k + 1
+
+        def on_done(r):
+            v = r.value
+            for name in ("ground_s", "objects_s", "sensor_s"):
+                t[name] += v["timings"][name]
+            acc["worker_cpu_s"] += v["cpu_s"]
+            acc["units"].append(r.timing())
+            done[order[r.key]] = v
+            bar.advance(r.n_frames)
+            bar.update(f"render {job.cfg.name} {job.cam.width_px}x{job.cam.height_px} "
+                       f"({len(acc['units'])}/{len(units)} units)")
+            encode_ready()
+
+        results = run_units(units, workers, on_done=on_done, running_dir=unit_dir / "running")
+    for r in results:  # unit order: the same lists as a serial render
+        acc["blur"].extend(r.value["blur"])
+        acc["stats"].extend(r.value["stats"])
+    acc["units"].sort(key=lambda row: order[row["unit"]])
+    shutil.rmtree(unit_dir, ignore_errors=True)
+    return acc
+
+
+def _write_scene_files(job: _RenderJob, folder: Path) -> None:
+    from rangebench.telemetry import write_tlog
+
+    poses, ref, world = job.poses, job.ref, job.world
+    write_tlog(folder / "clip.tlog", job.samples)
+    write_json_atomic(folder / "camera.json", {**job.cam.to_dict(), "geo_ref": {
         "lat_deg": ref.lat_deg, "lon_deg": ref.lon_deg, "ground_alt_m": ref.ground_alt_m}})
     with atomic_path(folder / "render_poses.npz") as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, R_world_from_cam=np.stack([p.R_world_from_cam for p in poses]),
-                     position_m=np.stack([p.position_m for p in poses]), t_s=np.array([s.t_s for s in samples]))
+                     position_m=np.stack([p.position_m for p in poses]), t_s=np.array([s.t_s for s in job.samples]))
     with atomic_path(folder / "world.npz") as tmp:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, classes=world.classes, extent_m=world.extent_m, texel_m=world.texel_m,
                                 sun_direction_world=world.sun_direction_world)
+
+
+def _scene_meta(job: _RenderJob, acc: dict, loop_s: float, loop_cpu_s: float, total_s: float, workers) -> dict:
+    cfg, pc, cam, n, poses = job.cfg, job.cfg.procedural, job.cam, job.n, job.poses
+    sensor, light, world = job.sensor, job.light, job.world
+    blur_lengths, stats_acc, timings = acc["blur"], acc["stats"], acc["timings"]
     mean = np.mean([s["mean"] for s in stats_acc], axis=0)
     std = np.mean([s["std"] for s in stats_acc], axis=0)
     color = {"mean_rgb": mean.tolist(), "std_rgb": std.tolist(), "noise_sigma_dn": sensor.noise_sigma_dn,
@@ -408,29 +596,27 @@ def render_scene(cfg, folder: Path, *, size: tuple[int, int] | None = None, n_fr
              "motion_blur_px_max": float(np.max(blur_lengths)), "shutter_fraction": pc.sensor.shutter_fraction,
              "vignette_strength": sensor.vignette_strength, "shadow_factor": W.SHADOW_FACTOR,
              "haze_m": HAZE_M, "sky_horizon_rgb": SKY_HORIZON.tolist(), "light_intensity": light.intensity,
-             "light_ambient": light.ambient, "bitrate_bps": int(bitrate),
+             "light_ambient": light.ambient, "bitrate_bps": int(job.bitrate),
              # pyrender shades in linear light and writes sRGB: object vertex colours were
              # linearised ((c / 255) ** 2.2, see world.srgb_to_linear_u8) for this light.
              "vertex_colors_linear": True}
-    meta = {
+    tm = {**{k: round(v, 3) for k, v in timings.items()}, "world_s": round(job.t_world, 3),
+          "loop_s": round(loop_s, 3), "total_s": round(total_s, 3),
+          "frames_per_s": round(n / loop_s, 3) if loop_s > 0 else None,
+          # CPU seconds per frame (all threads, workers included): the machine may be shared
+          "cpu_s_per_frame": round(loop_cpu_s / n, 3), "workers": workers.describe()}
+    if acc["units"]:
+        tm["units"] = acc["units"]
+    return {
         "name": cfg.name, "kind": "procedural", "world": pc.world, "renderer_version": RENDERER_VERSION,
         "width_px": cam.width_px, "height_px": cam.height_px, "fps": cfg.fps, "n_frames": n,
         "sequence_length": cfg.sequence_length, "n_sequences": n // cfg.sequence_length,
         "allowed_classes": list(cfg.allowed_classes), "ground_classes": {str(k): v for k, v in W.GROUND_CLASSES.items()},
         "sun_direction_world": world.sun_direction_world.tolist(), "color_stats": color,
         "primitives": [p.to_dict() for p in world.primitives], "markers": [m.model_dump(mode="json") for m in pc.markers],
-        "config": cfg.model_dump(mode="json"),
-        "timings": {**{k: round(v, 3) for k, v in timings.items()}, "world_s": round(t_world, 3),
-                    "loop_s": round(loop_s, 3), "total_s": round(time.perf_counter() - t_start, 3),
-                    "frames_per_s": round(n / loop_s, 3) if loop_s > 0 else None,
-                    # CPU seconds of this process per frame (all threads): the machine may be shared
-                    "cpu_s_per_frame": round(loop_cpu_s / n, 3)},
+        "config": cfg.model_dump(mode="json"), "timings": tm,
         "altitude_m": [float(min(p.position_m[2] for p in poses)), float(max(p.position_m[2] for p in poses))],
     }
-    write_json_atomic(folder / "scene.json", meta)
-    log.info("rendered %s: %d frames at %dx%d, %.2f frames/s", cfg.name, n, cam.width_px, cam.height_px,
-             n / loop_s if loop_s else 0)
-    return meta
 
 
 class _ObjectTiles:

@@ -1,0 +1,203 @@
+"""Past one machine: units of work on worker processes and Ray give the same outputs as a
+serial run, a killed worker's unit is redone, a unit failing twice is named (issue 14).
+
+One tiny procedural park (2 sequences x 20 frames at 640x360) is rendered serially and
+sharded; the Ray tests start a local cluster of 2 CPUs and are skipped without the extra."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from rangebench.errors import RangebenchError
+from rangebench.schedule import Unit, UnitFailed, Workers, ray_available, run_units, running_marker
+
+TINY = """
+name: scalepark
+kind: procedural
+camera: {width_px: 3840, height_px: 2160, dfov_deg: 82.0}
+fps: 30
+sequence_length: 20
+n_sequences: 2
+allowed_classes: [grass, path, plaza, roof]
+procedural:
+  world: park
+  seed: 5
+  extent_m: 100
+  texel_m: 0.5
+  n_trees: 6
+  n_benches: 2
+  tree_belt: false
+  flight:
+    pattern: transect
+    start_xy_m: [0, -20]
+    heading_deg: 0
+    speed_mps: 3.0
+    altitude_m: [15, 15]
+    gimbal_pitch_deg: [-30, -30]
+    yaw_sweep_deg: 0
+"""
+SIZE = (640, 360)
+FRAMES = 40
+needs_ray = pytest.mark.skipif(not ray_available(), reason="the Ray extra is not installed (pip install '.[ray]')")
+
+
+def sha256(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+# ----------------------------------------------------------------------------- the runner itself
+
+
+def square(x):
+    return x * x
+
+
+def fail_first(flag_dir, x):
+    """Fails on its first attempt (leaves a flag), succeeds on the second."""
+    flag = Path(flag_dir) / f"tried_{x}"
+    if not flag.exists():
+        flag.write_text("1")
+        raise RuntimeError(f"first try of {x}")
+    return x + 100
+
+
+def always_fails(x):
+    raise ValueError(f"bad input {x}")
+
+
+def slow_square(x, seconds):
+    time.sleep(seconds)
+    return x * x
+
+
+@pytest.mark.parametrize("workers", [Workers(), Workers(processes=2)], ids=["serial", "processes"])
+def test_results_in_unit_order_and_one_retry(tmp_path, workers):
+    # unit 0 is the slowest: it finishes last, its result still comes first
+    units = [Unit("u0", slow_square, (3, 1.0), 1)] + [Unit(f"u{k}", square, (k,), 1) for k in range(1, 4)]
+    units.append(Unit("flaky", fail_first, (str(tmp_path), 7), 1))
+    seen = []
+    res = run_units(units, workers, on_done=lambda r: seen.append(r.key))
+    assert [r.value for r in res] == [9, 1, 4, 9, 107]
+    assert [r.attempts for r in res] == [1, 1, 1, 1, 2]
+    assert sorted(seen) == sorted(u.key for u in units)
+    if workers.parallel:
+        assert seen[-1] == "u0" or seen[-2] == "u0"  # ran beside the others, not first in line
+        assert all(r.worker.split(":")[-1] != str(os.getpid()) for r in res)
+
+
+def test_unit_failing_twice_names_unit_and_cause():
+    units = [Unit("a", slow_square, (2, 1.0)), Unit("frames 20-39", always_fails, (5,)), Unit("c", square, (3,))]
+    done = []
+    with pytest.raises(UnitFailed, match=r"^unit frames 20-39 failed 2 times; last cause: ValueError: bad input 5$"):
+        run_units(units, Workers(processes=2), on_done=lambda r: done.append(r.key))
+    assert done == ["a"]  # what finished was handed over before the error
+    assert isinstance(UnitFailed("x"), RangebenchError)
+
+
+def _kill_when_started(running_dir, key, delay_s=0.5, attempt=1, timeout_s=60):
+    """Kill (SIGKILL) the worker that runs ``key`` once it has been at it for ``delay_s``."""
+    out = {}
+
+    def watch():
+        marker = running_marker(running_dir, key, attempt)
+        t0 = time.monotonic()
+        while not marker.exists() and time.monotonic() - t0 < timeout_s:
+            time.sleep(0.05)
+        time.sleep(delay_s)
+        pid = int(marker.read_text().split()[0])
+        out["pid"] = pid
+        os.kill(pid, signal.SIGKILL)
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    return t, out
+
+
+def test_killed_worker_unit_is_redone(tmp_path):
+    units = [Unit(f"u{k}", slow_square, (k, 1.5), 1) for k in range(3)]
+    t, out = _kill_when_started(tmp_path, "u1")
+    res = run_units(units, Workers(processes=2), running_dir=tmp_path)
+    t.join(5)
+    assert [r.value for r in res] == [0, 1, 4]
+    assert res[1].attempts == 2 and res[1].worker.split(":")[-1] != str(out["pid"])
+
+
+def test_bad_worker_options():
+    with pytest.raises(RangebenchError, match="--workers must be >= 1, got 0"):
+        Workers(processes=0)
+    with pytest.raises(RangebenchError, match="--ray: expected 'auto' or a cluster address"):
+        Workers(ray=" ")
+
+
+# ----------------------------------------------------------------------------- scenes render
+
+
+@pytest.fixture(scope="module")
+def scene_env(tmp_path_factory):
+    from rangebench.scenes import open_scene
+
+    root = tmp_path_factory.mktemp("scale")
+    cfg = root / "scalepark.yaml"
+    cfg.write_text(TINY)
+    t0 = time.perf_counter()
+    serial = open_scene(cfg, size=SIZE, frames=FRAMES, root=root / "serial", progress=False)
+    return {"root": root, "cfg": cfg, "serial": serial, "serial_s": time.perf_counter() - t0}
+
+
+def _sharded_render(scene_env, name, workers, kill_unit=None):
+    from rangebench.scenes import open_scene
+    from rangebench.scenes.footage import scene_folder
+    from rangebench.scenes import load_scene_config
+
+    root = scene_env["root"] / name
+    cfg = load_scene_config(scene_env["cfg"])
+    folder = scene_folder(cfg, SIZE, FRAMES, root)
+    # the render's temporary folder is .<key>.<pid>.partial; units mark themselves in .units/running
+    running = folder.with_name(f".{folder.name}.{os.getpid()}.partial") / ".units" / "running"
+    watcher = _kill_when_started(running, kill_unit, delay_s=1.0) if kill_unit else None
+    foot = open_scene(cfg, size=SIZE, frames=FRAMES, root=root, progress=False, workers=workers)
+    if watcher:
+        watcher[0].join(5)
+        assert "pid" in watcher[1], "the worker to kill was never seen"
+    return foot
+
+
+def _same_footage(a, b):
+    assert sha256(a.clip_path) == sha256(b.clip_path)  # byte-identical H.264 clip
+    for f in ("clip.tlog", "camera.json", "world.npz", "render_poses.npz"):
+        assert sha256(a.folder / f) == sha256(b.folder / f), f
+
+
+def test_render_on_two_processes_with_a_killed_worker_is_byte_identical(scene_env):
+    foot = _sharded_render(scene_env, "w2", Workers(processes=2), kill_unit="frames 20-39")
+    _same_footage(scene_env["serial"], foot)
+    t = foot.meta["timings"]
+    assert t["workers"] == {"kind": "processes", "workers": 2, "threads_per_worker": max(1, os.cpu_count() // 2)}
+    rows = {r["unit"]: r for r in t["units"]}
+    assert list(rows) == ["frames 0-19", "frames 20-39"]
+    assert rows["frames 20-39"]["attempts"] == 2 and rows["frames 0-19"]["attempts"] == 1
+    assert all(r["frames"] == 20 and r["seconds"] > 0 for r in rows.values())
+    assert foot.meta["color_stats"] == scene_env["serial"].meta["color_stats"]
+    assert not list(foot.folder.parent.glob(".*partial"))  # nothing left behind
+
+
+@needs_ray
+def test_render_on_ray_with_a_killed_worker_is_byte_identical(scene_env):
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=100 * 1024 * 1024)
+    try:
+        foot = _sharded_render(scene_env, "ray", Workers(ray="auto"), kill_unit="frames 0-19")
+    finally:
+        ray.shutdown()
+    _same_footage(scene_env["serial"], foot)
+    rows = {r["unit"]: r for r in foot.meta["timings"]["units"]}
+    assert rows["frames 0-19"]["attempts"] == 2
+    assert foot.meta["timings"]["workers"]["kind"] == "ray"
