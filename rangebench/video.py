@@ -109,7 +109,9 @@ def probe(path: str | Path) -> dict:
 def iter_frames(path: str | Path, start: int = 0, stop: int | None = None, stride: int = 1) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(frame_index, rgb (H, W, 3) uint8)`` for frames in ``range(start, stop, stride)``.
 
-    Decodes sequentially (frame-accurate); a corrupt stream ends with one clear error.
+    Frame-accurate: a clip of constant frame rate whose timestamps count frames (ours)
+    is entered at the keyframe before ``start``; any other clip is decoded from its
+    first frame. A corrupt stream ends with one clear error.
     """
     import av
 
@@ -120,13 +122,51 @@ def iter_frames(path: str | Path, start: int = 0, stop: int | None = None, strid
         with av.open(str(path)) as c:
             s = c.streams.video[0]
             s.thread_type = "AUTO"
-            for i, frame in enumerate(c.decode(s)):
+            index = _seek_near(c, s, start) if start > 0 else (lambda frame, k: k)
+            for k, frame in enumerate(c.decode(s)):
+                i = index(frame, k)
+                if i is None:  # timestamps do not count frames after all: decode from the start
+                    yield from _sequential(path, start, stop, stride)
+                    return
                 if stop is not None and i >= stop:
                     break
                 if i >= start and (i - start) % stride == 0:
                     yield i, frame.to_ndarray(format="rgb24")
     except av.error.FFmpegError as e:  # type: ignore[attr-defined]
         raise file_error(path, f"video could not be decoded ({e})") from None
+
+
+def _sequential(path: Path, start: int, stop: int | None, stride: int):
+    import av
+
+    with av.open(str(path)) as c:
+        s = c.streams.video[0]
+        s.thread_type = "AUTO"
+        for i, frame in enumerate(c.decode(s)):
+            if stop is not None and i >= stop:
+                break
+            if i >= start and (i - start) % stride == 0:
+                yield i, frame.to_ndarray(format="rgb24")
+
+
+def _seek_near(c, s, start: int):
+    """Seek to the keyframe at or before frame ``start`` when the stream's timestamps are
+    frame counts of a constant rate; returns ``index(frame, k)`` -> frame index (None when
+    a timestamp is not on the frame grid). Without usable timestamps nothing is sought and
+    frames are counted from the first."""
+    rate, tb = s.average_rate, s.time_base
+    if not rate or not tb or s.guessed_rate != rate or s.start_time is None:
+        return lambda frame, k: k
+    t0 = s.start_time
+
+    def index(frame, k):
+        if frame.pts is None:
+            return None
+        x = float((frame.pts - t0) * tb * rate)
+        return int(round(x)) if abs(x - round(x)) < 1e-3 else None
+
+    c.seek(t0 + int(start / (rate * tb)), stream=s, backward=True, any_frame=False)
+    return index
 
 
 def read_frame(path: str | Path, index: int) -> np.ndarray:

@@ -148,7 +148,9 @@ def scene_env(tmp_path_factory):
     cfg.write_text(TINY)
     t0 = time.perf_counter()
     serial = open_scene(cfg, size=SIZE, frames=FRAMES, root=root / "serial", progress=False)
-    return {"root": root, "cfg": cfg, "serial": serial, "serial_s": time.perf_counter() - t0}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("RANGEBENCH_FOOTAGE", str(root / "serial"))  # place and eval find the serial render
+        yield {"root": root, "cfg": cfg, "serial": serial, "serial_s": time.perf_counter() - t0}
 
 
 def _sharded_render(scene_env, name, workers, kill_unit=None):
@@ -201,3 +203,132 @@ def test_render_on_ray_with_a_killed_worker_is_byte_identical(scene_env):
     rows = {r["unit"]: r for r in foot.meta["timings"]["units"]}
     assert rows["frames 0-19"]["attempts"] == 2
     assert foot.meta["timings"]["workers"]["kind"] == "ray"
+
+
+# ----------------------------------------------------------------------------- place
+
+
+def _place(scene_env, name, workers=None, kill_unit=None):
+    from rangebench.place import PlaceConfig
+    from rangebench.place.run import run_place
+
+    cfg = PlaceConfig(scene=str(scene_env["cfg"]), seed=2, sequences=2, sequence_length=20, characters=3,
+                      cutouts=0, body="mannequin", size=SIZE)
+    out = scene_env["root"] / "runs" / name
+    watcher = _kill_when_started(out / ".segments" / ".running", kill_unit, delay_s=2.0) if kill_unit else None
+    summary = run_place(cfg, out, show_progress=False, workers=workers)
+    if watcher:
+        watcher[0].join(5)
+        assert "pid" in watcher[1], "the worker to kill was never seen"
+    return out, summary
+
+
+@pytest.fixture(scope="module")
+def serial_run(scene_env):
+    return _place(scene_env, "serial")[0]
+
+
+def _decoded(path):
+    from rangebench.video import iter_frames
+
+    return [f for _, f in iter_frames(path)]
+
+
+def _same_run(a, b):
+    import numpy as np
+
+    assert sha256(a / "ground_truth.json") == sha256(b / "ground_truth.json")
+    assert sha256(a / "placements.json") == sha256(b / "placements.json")
+    fa, fb = _decoded(a / "composite.mp4"), _decoded(b / "composite.mp4")
+    assert len(fa) == len(fb) == FRAMES
+    assert all(np.array_equal(x, y) for x, y in zip(fa, fb))
+
+
+def test_place_on_two_processes_with_a_killed_worker_matches_serial(scene_env, serial_run):
+    import json
+
+    out, summary = _place(scene_env, "w2", Workers(processes=2), kill_unit="sequence 1")
+    _same_run(serial_run, out)
+    units = json.loads((out / "manifest.json").read_text())["timings"]["units"]
+    assert [u["unit"] for u in units] == ["sequence 0", "sequence 1"]
+    assert [u["attempts"] for u in units] == [1, 2] and all(u["frames"] == 20 for u in units)
+    assert summary["timings"]["workers"]["kind"] == "processes"
+
+
+@pytest.mark.slow  # the Ray backend's kill-and-redo is covered by the render test in the default suite
+@needs_ray
+def test_place_on_ray_with_a_killed_worker_matches_serial(scene_env, serial_run):
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=100 * 1024 * 1024)
+    try:
+        out, _ = _place(scene_env, "ray", Workers(ray="auto"), kill_unit="sequence 0")
+    finally:
+        ray.shutdown()
+    _same_run(serial_run, out)
+
+
+# ----------------------------------------------------------------------------- eval
+
+
+def _eval(run_dir, workers=None, kill_unit=None):
+    from rangebench.detect import DetectorConfig
+    from rangebench.evaluate.pipeline import EvalOptions, run_eval
+
+    watcher = None
+    if kill_unit:
+        watcher = _kill_when_started_glob(run_dir / ".sweep", kill_unit, delay_s=1.0)
+    res = run_eval(EvalOptions(run=run_dir, bins="0,10,20,40", detector=DetectorConfig(), rerun=False,
+                               progress=False, n_boot=100, workers=workers))
+    if watcher:
+        watcher[0].join(5)
+        assert "pid" in watcher[1], "the worker to kill was never seen"
+    return res
+
+
+def _kill_when_started_glob(sweep_dir, key, delay_s, timeout_s=90):
+    """Like ``_kill_when_started`` for a unit whose running folder is under an unknown key digest."""
+    out = {}
+
+    def watch():
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            found = list(Path(sweep_dir).glob("*/running"))
+            if found and running_marker(found[0], key).exists():
+                time.sleep(delay_s)
+                pid = int(running_marker(found[0], key).read_text().split()[0])
+                out["pid"] = pid
+                os.kill(pid, signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    return t, out
+
+
+def _metrics_without_timings(run_dir):
+    import json
+
+    m = json.loads((run_dir / "metrics.json").read_text())
+    m.pop("timings")
+    m.pop("run")
+    return m
+
+
+def test_eval_sweep_on_two_processes_with_a_killed_worker_matches_serial(scene_env, serial_run):
+    import json
+    import shutil
+
+    a, b = scene_env["root"] / "eval_serial", scene_env["root"] / "eval_w2"
+    shutil.copytree(serial_run, a)
+    shutil.copytree(serial_run, b)
+    _eval(a)
+    _eval(b, Workers(processes=2), kill_unit="frames 20-39")
+    assert sha256(a / "detections.json") == sha256(b / "detections.json")
+    assert json.loads((a / "detections.json").read_text())  # something was detected to compare
+    assert _metrics_without_timings(a) == _metrics_without_timings(b)
+    rec = json.loads((b / "eval_manifest.json").read_text())["sweep_scale_out"]
+    assert [u["unit"] for u in rec["units"]] == ["frames 0-19", "frames 20-39"]
+    assert [u["attempts"] for u in rec["units"]] == [1, 2]
+    assert not (b / ".sweep").exists()  # unit files removed once detections.json holds them

@@ -10,6 +10,7 @@ from rich import box
 from rich.table import Table
 
 from rangebench.commands._common import JSON_OPTION, emit, err_console, out_console
+from rangebench.commands._workers import RAY_OPTION, WORKERS_OPTION, workers_from_cli
 from rangebench.errors import RangebenchError
 
 
@@ -122,6 +123,7 @@ def register(app: typer.Typer) -> None:
         no_rerun: bool = typer.Option(False, "--no-rerun", help="Do not write run.rrd."),
         no_cache: bool = typer.Option(False, "--no-cache", help="Sweep again even if detections.json matches."),
         seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
+        workers: int = WORKERS_OPTION, ray: str = RAY_OPTION,
         as_json: bool = JSON_OPTION,
     ):
         """Match detections to ground truth, bin by distance, write metrics, figure and run.rrd."""
@@ -139,7 +141,7 @@ def register(app: typer.Typer) -> None:
         det = DetectorConfig(model=model, backend=backend, imgsz=imgsz, conf=conf, batch=batch)
         opts = EvalOptions(run=Path(run), bins=bins, detector=det, tiles=tiles, stride=stride, protocol=protocol,
                            intent_model=intent_model, intent=intent, rerun=not no_rerun, seed=seed,
-                           reuse_detections=not no_cache, progress=True)
+                           reuse_detections=not no_cache, progress=True, workers=workers_from_cli(workers, ray))
         result = run_eval(opts)
         if result["detections_cached"] and not as_json:
             err_console.print(f"reused {Path(result['run']) / 'detections.json'} (same model, backend, tiles, stride)")

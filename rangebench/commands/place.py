@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from rangebench.commands._common import JSON_OPTION, emit, out_console, parse_size
+from rangebench.commands._workers import RAY_OPTION, WORKERS_OPTION, workers_from_cli
 
 
 def _print_text(r: dict) -> None:
@@ -42,6 +43,7 @@ def register(app: typer.Typer) -> None:
         sequence_length: Optional[int] = typer.Option(None, "--sequence-length", help="Frames per sequence (default: the scene's, 120)."),
         intents: int = typer.Option(3, "--intents", help="Resort: number of intent clips (paper: 10)."),
         seconds: float = typer.Option(8.0, "--seconds", help="Resort: clip length in seconds (paper: 30)."),
+        workers: int = WORKERS_OPTION, ray: Optional[str] = RAY_OPTION,
         as_json: bool = JSON_OPTION,
     ):
         """Place avatars and cutouts on a scene's footage (Park protocol; Resort for --scene resort)
@@ -52,5 +54,5 @@ def register(app: typer.Typer) -> None:
         cfg = PlaceConfig(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
                           body=body, size=parse_size(size) if size else None, sequence_length=sequence_length,
                           resort_intents=intents, resort_seconds=seconds)
-        result = run_place(cfg, out, show_progress=True)
+        result = run_place(cfg, out, show_progress=True, workers=workers_from_cli(workers, ray))
         emit(result, as_json, _print_text)

@@ -339,6 +339,10 @@ def _openvino_u8(path: Path, precision: str):
     # THROUGHPUT: one stream per core (or group of cores), each running its own batch;
     # on 2 shared cores 1.5-2x the batches/s of one LATENCY stream that spans both cores.
     config = {"PERFORMANCE_HINT": "THROUGHPUT"}
+    from rangebench.schedule import worker_threads
+
+    if worker_threads():  # a worker of a sharded eval: its share of the cores
+        config["INFERENCE_NUM_THREADS"] = worker_threads()
     if precision == "f32":
         config["INFERENCE_PRECISION_HINT"] = "f32"
     return core.compile_model(ppp.build(), "CPU", config)

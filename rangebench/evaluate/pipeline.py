@@ -53,6 +53,7 @@ class EvalOptions:
     n_boot: int = 1000
     reuse_detections: bool = True
     progress: bool = True
+    workers: object = None  # rangebench.schedule.Workers: sweep frame ranges in parallel (None: serially)
 
     def __post_init__(self):
         if int(self.stride) < 1:
@@ -345,6 +346,7 @@ def run_eval(opts: EvalOptions) -> dict:
 
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
+    scale = None  # per-unit timings of a sharded sweep, for the manifest
     det_cfg = opts.detector or DetectorConfig()
     tile_cfg = opts.tiles or TileConfig()
     edges = parse_bins(opts.bins)
@@ -362,6 +364,11 @@ def run_eval(opts: EvalOptions) -> dict:
     if cached:
         log.info("reusing %s (same model, backend, tiles and stride)", run.path / DETECTIONS)
         tracker = read_json(run.path / MANIFEST, "eval manifest").get("tracker", "cached")
+    elif opts.workers is not None and opts.workers.parallel:
+        from rangebench.evaluate.shard import sweep_sharded
+
+        dets, scale = sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress)
+        timings["sweep_s"] = time.perf_counter() - t
     else:
         dets = _sweep(run, det_cfg, tile_cfg, frames, opts.progress)
         timings["sweep_s"] = time.perf_counter() - t
@@ -378,6 +385,9 @@ def run_eval(opts: EvalOptions) -> dict:
     results = detections_to_coco(dets)
     if not cached:
         store_detections(run.path, results, key, tracker)
+        from rangebench.evaluate.shard import clear_units
+
+        clear_units(run.path)
         # metrics from the stored (rounded) values, so a re-bin from the cache gives
         # exactly the numbers of this run
         dets = detections_from_coco(results, frames)
@@ -477,7 +487,8 @@ def run_eval(opts: EvalOptions) -> dict:
         "options": {"bins": opts.bins, "stride": stride, "protocol": protocol, "iou_min": opts.iou_min,
                     "seed": opts.seed, "n_boot": opts.n_boot, "intent_model": opts.intent_model,
                     "intent": intent_note, "rerun": opts.rerun, "detector": asdict(det_cfg), "tiles": asdict(tile_cfg)},
-        "detections_cached": cached, "timings": result["timings"], "git_revision": runio.git_revision(),
+        "detections_cached": cached, "timings": result["timings"], "sweep_scale_out": scale,
+        "git_revision": runio.git_revision(),
         "versions": runio.versions(), "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     })
     return result

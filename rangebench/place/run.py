@@ -311,12 +311,13 @@ def _finished_summary(folder: Path, cfg: PlaceConfig) -> dict | None:
 
 def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progress: bool = True,
               on_sequence_done: Callable[[int], None] | None = None, debug: Callable | None = None,
-              scene=None, cutouts: list[dict] | None = None) -> dict:
+              scene=None, cutouts: list[dict] | None = None, workers=None) -> dict:
     """Run the Park placement protocol; returns the summary ``--json`` prints.
 
     ``on_sequence_done(index)`` is called after each sequence is safely on disk (tests
     use it to simulate a kill); ``debug(frame, source_rgb, composite_rgb, pairs, drawn)``
-    sees every composited frame.
+    sees every composited frame. Parallel ``workers`` (``rangebench.schedule.Workers``)
+    composite park sequences as units of work (``place.shard``), with the same result.
     """
     t0 = time.perf_counter()
     if scene is None:
@@ -328,7 +329,7 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
             frames = int(round(cfg.resort_seconds * scfg.fps))
         else:
             frames = cfg.sequences * L if cfg.sequences else None
-        scene = open_scene(scfg, size=cfg.size, frames=frames, progress=show_progress)
+        scene = open_scene(scfg, size=cfg.size, frames=frames, progress=show_progress, workers=workers)
     t_scene = time.perf_counter() - t0
     folder = _resolve_folder(cfg, scene.name, out_dir)
     _check_resumable(folder, cfg)
@@ -352,10 +353,14 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
     seg.mkdir(parents=True, exist_ok=True)
     runio.write_json_atomic(seg / "run.json", {"fingerprint": cfg.fingerprint(), "config": cfg.to_dict()})
     if resort:
+        if workers is not None and workers.parallel:
+            log.info("resort clips are composited in this process; --workers/--ray apply to park sequences")
         res = run_resort(cfg, scene, folder, plan, show_progress=show_progress, on_sequence_done=on_sequence_done,
                          debug=debug)
         res["timings"]["scene_s"] = round(t_scene, 3)
         return res
+    if workers is not None and workers.parallel:
+        return _run_place_sharded(cfg, scene, folder, spans, plan, cutouts, workers, t_scene, show_progress)
     placer = Placer(scene, cfg, cutouts)
     timings = {"scene_s": round(t_scene, 3)}
     t_render = time.perf_counter()
@@ -384,6 +389,31 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
         timings["cpu_s_per_frame"] = round((time.process_time() - cpu0) / n_rendered, 4)
     timings.update(render_s=round(render_s, 3), frames_rendered=n_rendered,
                    frames_per_s=round(n_rendered / render_s, 3) if n_rendered and render_s > 0 else None)
+    return finalize(folder, cfg, scene, spans, plan, timings)
+
+
+def _run_place_sharded(cfg, scene, folder, spans, plan, cutouts, workers, t_scene, show_progress) -> dict:
+    """The park sequences not finished yet, on ``workers``; then ``finalize`` as a serial run."""
+    from rangebench.commands._common import progress as progress_bar
+    from rangebench.place.shard import place_sequences
+
+    seg = folder / SEGMENTS
+    L = spans[0].frame_stop - spans[0].frame_start
+    todo = [(s, p) for s, p in zip(spans, plan)
+            if not ((seg / f"seq_{s.index:04d}.json").exists() and (seg / f"seq_{s.index:04d}.mp4").exists())]
+    t0 = time.perf_counter()
+    with progress_bar(disable=not show_progress) as bar:
+        task = bar.add_task(f"place {scene.name} on {workers.kind} x{workers.processes}", total=len(spans) * L)
+        bar.advance(task, (len(spans) - len(todo)) * L)
+        res = place_sequences(scene, cfg, cutouts, todo, seg, workers, advance=lambda k: bar.advance(task, k))
+    render_s = time.perf_counter() - t0
+    n = res["frames"]
+    timings = {"scene_s": round(t_scene, 3), "stages_s": {k: round(v, 3) for k, v in res["stage_s"].items()},
+               "render_s": round(render_s, 3), "frames_rendered": n,
+               "frames_per_s": round(n / render_s, 3) if n and render_s > 0 else None,
+               "workers": workers.describe(), "units": res["units"]}
+    if n:
+        timings["cpu_s_per_frame"] = round(res["cpu_s"] / n, 4)
     return finalize(folder, cfg, scene, spans, plan, timings)
 
 

@@ -1,0 +1,136 @@
+"""The sweep of ``eval`` as units of work (``rangebench.schedule``): frame ranges of each
+clip, each swept by a worker with its own detector into ``<run>/.sweep/<key>/``; the
+detections are merged here in frame order, so tracking, matching and every output are
+those of a serial sweep.
+
+A unit's file is written atomically and kept until ``detections.json`` is stored: an
+eval that was killed resumes with the ranges it had finished. The detector's outputs
+on a frame do not depend on which worker ran it (checked for OpenVINO at 1 and 2
+threads), so the number of workers never changes the detections."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from rangebench.types import PoseDetections
+
+SWEEP_UNIT_FRAMES = 20  # evaluated frames per unit (~1 min of a 4K tiled sweep on one core)
+SWEEP_DIR = ".sweep"
+
+
+def save_detections(path: Path, dets_by_frame: dict[int, PoseDetections]) -> None:
+    """Exact arrays of the detections of some frames in one ``.npz`` (no pickles), atomically."""
+    from rangebench.runio import atomic_path
+
+    frames = sorted(dets_by_frame)
+    ds = [dets_by_frame[f] for f in frames]
+    cat = (lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape))
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, frames=np.array(frames, np.int64), counts=np.array([len(d) for d in ds], np.int64),
+                     xyxy_px=cat([d.xyxy_px for d in ds], (0, 4)), score=cat([d.score for d in ds], (0,)),
+                     kpt_xy_px=cat([d.kpt_xy_px for d in ds], (0, 17, 2)),
+                     kpt_conf=cat([d.kpt_conf for d in ds], (0, 17)),
+                     track_id=cat([d.track_id for d in ds], (0,)).astype(np.int64),
+                     source=np.array([s for d in ds for s in d.source], dtype=str))
+
+
+def load_detections(path: Path) -> dict[int, PoseDetections]:
+    """Inverse of ``save_detections``."""
+    with np.load(path, allow_pickle=False) as z:
+        frames, counts = z["frames"], z["counts"]
+        cols = {k: z[k] for k in ("xyxy_px", "score", "kpt_xy_px", "kpt_conf", "track_id")}
+        source = [str(s) for s in z["source"]]
+    out, a = {}, 0
+    for f, n in zip(frames.tolist(), counts.tolist()):
+        sl = slice(a, a + n)
+        out[int(f)] = PoseDetections(cols["xyxy_px"][sl], cols["score"][sl], cols["kpt_xy_px"][sl],
+                                     cols["kpt_conf"][sl], cols["track_id"][sl], tuple(source[sl]))
+        a += n
+    return out
+
+
+_detector: dict = {}
+
+
+def sweep_frame_range(det_cfg, tile_cfg, clip_path: str, local_frames: list[int], frame_offset: int,
+                      out_path: str) -> dict:
+    """Worker side: sweep ``local_frames`` of one clip (its own decode, its own detector,
+    the worker's thread count) and store their detections under global frame indices."""
+    from rangebench.detect import load_detector, sweep_video
+    from rangebench.schedule import worker_threads
+
+    if det_cfg.threads is None and worker_threads():
+        det_cfg = replace(det_cfg, threads=worker_threads())
+    key = repr(det_cfg)
+    if _detector.get("key") != key:
+        _detector.clear()
+        _detector.update(key=key, detector=load_detector(det_cfg))
+    t0 = time.perf_counter()
+    out = {frame_offset + int(i): d for i, d in sweep_video(_detector["detector"], clip_path, tile_cfg,
+                                                            frames=local_frames, progress=False)}
+    for f in local_frames:
+        out.setdefault(frame_offset + int(f), PoseDetections.empty())
+    save_detections(Path(out_path), out)
+    return {"frames": len(local_frames), "sweep_s": time.perf_counter() - t0}
+
+
+def _key_dir(run_path: Path, key: dict) -> Path:
+    from rangebench.runio import to_json
+
+    digest = hashlib.sha256(to_json(key, indent=None).encode()).hexdigest()[:16]
+    return run_path / SWEEP_DIR / digest
+
+
+def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path) -> list:
+    """``schedule.Unit`` s of ``SWEEP_UNIT_FRAMES`` evaluated frames within one clip each."""
+    from rangebench.schedule import Unit
+
+    units = []
+    for k, clip in enumerate(run.clips):
+        local = [f - clip.frame_offset for f in frames if clip.frame_offset <= f < clip.frame_offset + clip.n_frames]
+        for a in range(0, len(local), SWEEP_UNIT_FRAMES):
+            chunk = local[a:a + SWEEP_UNIT_FRAMES]
+            g0, g1 = chunk[0] + clip.frame_offset, chunk[-1] + clip.frame_offset
+            units.append(Unit(f"frames {g0}-{g1}", sweep_frame_range,
+                              (det_cfg, tile_cfg, str(clip.path), chunk, clip.frame_offset,
+                               str(unit_dir / f"frames_{g0:07d}.npz")), len(chunk)))
+    return units
+
+
+def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers, show_progress: bool):
+    """Sweep ``frames`` of ``run`` on ``workers``; returns (detections by frame, the
+    manifest's scale-out record: workers, per-unit timings, units reused)."""
+    from rangebench.commands._common import progress as progress_bar
+    from rangebench.schedule import run_units
+
+    unit_dir = _key_dir(run.path, key)
+    unit_dir.mkdir(parents=True, exist_ok=True)
+    (unit_dir / "key.json").write_text(json.dumps(key, default=str))
+    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir)
+    todo = [u for u in units if not Path(u.args[-1]).exists()]
+    with progress_bar(disable=not show_progress) as bar:
+        task = bar.add_task(f"sweep on {workers.kind} x{workers.processes}", total=len(frames))
+        bar.advance(task, sum(u.n_frames for u in units) - sum(u.n_frames for u in todo))
+        results = run_units(todo, workers, on_done=lambda r: bar.advance(task, r.n_frames),
+                            running_dir=unit_dir / "running")
+    dets: dict[int, PoseDetections] = {}
+    for u in units:  # unit order = frame order
+        dets.update(load_detections(Path(u.args[-1])))
+    for f in frames:
+        dets.setdefault(f, PoseDetections.empty())
+    record = {"workers": workers.describe(), "units": [r.timing() for r in results],
+              "units_reused": len(units) - len(todo)}
+    return dets, record
+
+
+def clear_units(run_path: Path) -> None:
+    """Remove the unit files once ``detections.json`` holds them."""
+    shutil.rmtree(Path(run_path) / SWEEP_DIR, ignore_errors=True)
