@@ -108,7 +108,7 @@ def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path) -> li
 def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers, show_progress: bool):
     """Sweep ``frames`` of ``run`` on ``workers``; returns (detections by frame, the
     manifest's scale-out record: workers, per-unit timings, units reused)."""
-    from rangebench.commands._common import progress as progress_bar
+    from rangebench import progress
     from rangebench.schedule import run_units
 
     unit_dir = _key_dir(run.path, key)
@@ -116,11 +116,17 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
     (unit_dir / "key.json").write_text(json.dumps(key, default=str))
     units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir)
     todo = [u for u in units if not Path(u.args[-1]).exists()]
-    with progress_bar(disable=not show_progress) as bar:
-        task = bar.add_task(f"sweep on {workers.kind} x{workers.processes}", total=len(frames))
-        bar.advance(task, sum(u.n_frames for u in units) - sum(u.n_frames for u in todo))
-        results = run_units(todo, workers, on_done=lambda r: bar.advance(task, r.n_frames),
-                            running_dir=unit_dir / "running")
+    label = f"sweep on {workers.kind} x{workers.processes}"
+    with progress.task(f"{label} (0/{len(todo)} units)", total=len(frames), enabled=show_progress) as bar:
+        bar.skip(sum(u.n_frames for u in units) - sum(u.n_frames for u in todo))
+        finished = []
+
+        def on_done(r):
+            finished.append(r)
+            bar.update(description=f"{label} ({len(finished)}/{len(todo)} units)")
+            bar.advance(r.n_frames)
+
+        results = run_units(todo, workers, on_done=on_done, running_dir=unit_dir / "running")
     dets: dict[int, PoseDetections] = {}
     for u in units:  # unit order = frame order
         dets.update(load_detections(Path(u.args[-1])))

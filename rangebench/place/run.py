@@ -394,7 +394,6 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
 
 def _run_place_sharded(cfg, scene, folder, spans, plan, cutouts, workers, t_scene, show_progress) -> dict:
     """The park sequences not finished yet, on ``workers``; then ``finalize`` as a serial run."""
-    from rangebench.commands._common import progress as progress_bar
     from rangebench.place.shard import place_sequences
 
     seg = folder / SEGMENTS
@@ -402,10 +401,17 @@ def _run_place_sharded(cfg, scene, folder, spans, plan, cutouts, workers, t_scen
     todo = [(s, p) for s, p in zip(spans, plan)
             if not ((seg / f"seq_{s.index:04d}.json").exists() and (seg / f"seq_{s.index:04d}.mp4").exists())]
     t0 = time.perf_counter()
-    with progress_bar(disable=not show_progress) as bar:
-        task = bar.add_task(f"place {scene.name} on {workers.kind} x{workers.processes}", total=len(spans) * L)
-        bar.advance(task, (len(spans) - len(todo)) * L)
-        res = place_sequences(scene, cfg, cutouts, todo, seg, workers, advance=lambda k: bar.advance(task, k))
+    label = f"place {scene.name} on {workers.kind} x{workers.processes}"
+    with progress.task(f"{label} (0/{len(todo)} sequences)", total=len(spans) * L, enabled=show_progress) as bar:
+        bar.skip((len(spans) - len(todo)) * L)
+        finished = []
+
+        def advance(k):
+            finished.append(k)
+            bar.update(description=f"{label} ({len(finished)}/{len(todo)} sequences)")
+            bar.advance(k)
+
+        res = place_sequences(scene, cfg, cutouts, todo, seg, workers, advance=advance)
     render_s = time.perf_counter() - t0
     n = res["frames"]
     timings = {"scene_s": round(t_scene, 3), "stages_s": {k: round(v, 3) for k, v in res["stage_s"].items()},

@@ -554,9 +554,9 @@ def _render_sharded(job: _RenderJob, folder: Path, workers, bar) -> dict:
             acc["worker_cpu_s"] += v["cpu_s"]
             acc["units"].append(r.timing())
             done[order[r.key]] = v
+            bar.update(description=f"render {job.cfg.name} {job.cam.width_px}x{job.cam.height_px} "
+                                   f"({len(acc['units'])}/{len(units)} units)")
             bar.advance(r.n_frames)
-            bar.update(f"render {job.cfg.name} {job.cam.width_px}x{job.cam.height_px} "
-                       f"({len(acc['units'])}/{len(units)} units)")
             encode_ready()
 
         results = run_units(units, workers, on_done=on_done, running_dir=unit_dir / "running")
