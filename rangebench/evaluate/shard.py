@@ -11,7 +11,6 @@ threads), so the number of workers never changes the detections."""
 from __future__ import annotations
 
 import hashlib
-import json
 import shutil
 import time
 from dataclasses import replace
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rangebench import runio
 from rangebench.types import PoseDetections
 
 SWEEP_UNIT_FRAMES = 20  # evaluated frames per unit (~1 min of a 4K tiled sweep on one core)
@@ -27,12 +27,10 @@ SWEEP_DIR = ".sweep"
 
 def save_detections(path: Path, dets_by_frame: dict[int, PoseDetections]) -> None:
     """Exact arrays of the detections of some frames in one ``.npz`` (no pickles), atomically."""
-    from rangebench.runio import atomic_path
-
     frames = sorted(dets_by_frame)
     ds = [dets_by_frame[f] for f in frames]
     cat = (lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape))
-    with atomic_path(path) as tmp:
+    with runio.atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, frames=np.array(frames, np.int64), counts=np.array([len(d) for d in ds], np.int64),
                      xyxy_px=cat([d.xyxy_px for d in ds], (0, 4)), score=cat([d.score for d in ds], (0,)),
@@ -83,9 +81,7 @@ def sweep_frame_range(det_cfg, tile_cfg, clip_path: str, local_frames: list[int]
 
 
 def _key_dir(run_path: Path, key: dict) -> Path:
-    from rangebench.runio import to_json
-
-    digest = hashlib.sha256(to_json(key, indent=None).encode()).hexdigest()[:16]
+    digest = hashlib.sha256(runio.to_json(key, indent=None).encode()).hexdigest()[:16]
     return run_path / SWEEP_DIR / digest
 
 
@@ -113,7 +109,7 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
 
     unit_dir = _key_dir(run.path, key)
     unit_dir.mkdir(parents=True, exist_ok=True)
-    (unit_dir / "key.json").write_text(json.dumps(key, default=str))
+    runio.write_json_atomic(unit_dir / "key.json", key)  # what these unit files were swept with
     units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir)
     todo = [u for u in units if not Path(u.args[-1]).exists()]
     label = f"sweep on {workers.kind} x{workers.processes}"

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import logging
 import shutil
+import threading
 import time
+from functools import cached_property
 from pathlib import Path
 
 import cv2
@@ -358,6 +360,8 @@ def render_scene(cfg, folder: Path, *, size: tuple[int, int] | None = None, n_fr
     folder.mkdir(parents=True, exist_ok=True)
     job = _RenderJob.get(cfg, size, n_frames)
     n, cam = job.n, job.cam
+    if not workers.parallel:
+        job.tiles, job.ground, job.sensor  # noqa: B018  (built before the loop's clock starts)
     bar = reporting.start(f"render {cfg.name} {cam.width_px}x{cam.height_px}", n, enabled=progress)
     t_loop = time.perf_counter()
     cpu_loop = time.process_time()
@@ -394,8 +398,6 @@ class _RenderJob:
         return cls._cache[key]
 
     def __init__(self, cfg, size, n_frames):
-        from rangebench.render import Light
-
         self.cfg = cfg
         pc = cfg.procedural
         self.cam_full = cfg.camera.model()
@@ -404,17 +406,35 @@ class _RenderJob:
         self.ref = geo.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg, cfg.geo.ground_alt_m)
         self.samples = flight_samples(cfg, self.n, self.ref)
         self.poses = [geo.pose_from_telemetry(s, self.ref) for s in self.samples]
-        t0 = time.perf_counter()
-        self.world = W.generate(pc)
-        self.t_world = time.perf_counter() - t0
-        rng = np.random.default_rng(pc.seed + 99)
-        self.sensor = Sensor(pc.sensor, self.cam, self.cam.width_px / self.cam_full.width_px, rng)
-        self.ground = GroundRenderer(self.world, self.cam, seed=pc.seed)
-        self.light = Light(direction_world=tuple(self.world.sun_direction_world), intensity=3.9,
-                           ambient=W.SHADOW_FACTOR)
         full_px = self.cam_full.width_px * self.cam_full.height_px
         self.bitrate = max(1e6, pc.sensor.bitrate_mbps * 1e6 * (self.cam.width_px * self.cam.height_px) / full_px)
-        self.tiles = _ObjectTiles(self.world, self.cam)
+
+    # built on first use: the process that only encodes a sharded render needs them at the end
+    @cached_property
+    def world(self) -> W.World:
+        t0 = time.perf_counter()
+        world = W.generate(self.cfg.procedural)
+        self.t_world = time.perf_counter() - t0
+        return world
+
+    @cached_property
+    def sensor(self) -> "Sensor":
+        rng = np.random.default_rng(self.cfg.procedural.seed + 99)
+        return Sensor(self.cfg.procedural.sensor, self.cam, self.cam.width_px / self.cam_full.width_px, rng)
+
+    @cached_property
+    def ground(self) -> GroundRenderer:
+        return GroundRenderer(self.world, self.cam, seed=self.cfg.procedural.seed)
+
+    @cached_property
+    def light(self):
+        from rangebench.render import Light
+
+        return Light(direction_world=tuple(self.world.sun_direction_world), intensity=3.9, ambient=W.SHADOW_FACTOR)
+
+    @cached_property
+    def tiles(self) -> "_ObjectTiles":
+        return _ObjectTiles(self.world, self.cam)
 
     def writer(self, path: Path):
         from rangebench.video import VideoWriter
@@ -531,12 +551,15 @@ def _render_sharded(job: _RenderJob, folder: Path, workers, bar) -> dict:
     t = acc["timings"]
     done: dict[int, object] = {}
     state = {"next": 0}
+    # the world this process needs for scene.json is generated while the workers render
+    side = threading.Thread(target=lambda: (job.world, job.sensor), daemon=True)
+    side.start()
     order = {u.key: k for k, u in enumerate(units)}
     with job.writer(folder / "clip.mp4") as vw:
         def encode_ready():
             while state["next"] in done:
                 k = state["next"]
-                r = done.pop(k)
+                done.pop(k)
                 path = Path(units[k].args[-1])
                 te = time.perf_counter()
                 frames = np.load(path, mmap_mode="r")
@@ -560,6 +583,7 @@ def _render_sharded(job: _RenderJob, folder: Path, workers, bar) -> dict:
             encode_ready()
 
         results = run_units(units, workers, on_done=on_done, running_dir=unit_dir / "running")
+    side.join()
     for r in results:  # unit order: the same lists as a serial render
         acc["blur"].extend(r.value["blur"])
         acc["stats"].extend(r.value["stats"])
