@@ -76,7 +76,8 @@ def test_recording_read_back_and_verify(tmp_path):
     kpt_ents = [e for e in ents if "/kpts/" in e]
     assert len(kpt_ents) == 4 and all(e in shown for e in kpt_ents)
     assert all(v == [False] for e in kpt_ents for v in shown[e] if v is not None)
-    assert shown["/world/camera/image/gt/feet"][0] == [False]  # the box carries the character's one label
+    assert shown["/world/camera/image/gt/feet"][0] == [True]  # the foot point carries the character's one label
+    assert R.component_values(rrd, "Boxes2D:show_labels")["/world/camera/image/gt/boxes"][0] == [False]
     ctx = R.component_values(rrd, "AnnotationContext:context")["/"][0]
     names = [k["label"] for k in ctx[0][0]["class_description"]["keypoint_annotations"]]
     assert names[0] == "nose" and names[-1] == "right_ankle" and len(names) == 17

@@ -60,7 +60,7 @@ def print_result(r: dict) -> None:
     c.print(f"outputs in {r['run']}: {', '.join(r['outputs'])}  ({r['timings']['total_s']:.1f} s)")
     c.print()
     for line in closing_lines(r):
-        c.print(line, highlight=False, markup=False)
+        c.print(line, highlight=False, markup=False, soft_wrap=True)
 
 
 def _bin_at(bins: list[dict], series: str, range_m: float) -> dict | None:
@@ -82,7 +82,12 @@ def closing_lines(r: dict) -> list[str]:
         ci_txt = f" (95% CI {ci[0]:.0f}-{ci[1]:.0f} m)" if ci[0] is not None and math.isfinite(ci[0]) else ""
         drops.append(f"{s} at {rng:.0f} m{ci_txt}")
         e = _bin_at(r["bins"], s, rng)
-        kpts.append(f"{s} {_f(e['visible_keypoints'], 1)} of 17 ({e['bin']} m bin)" if e else f"{s} —")
+        if e is None:
+            kpts.append(f"{s} —")
+        elif _f(e["visible_keypoints"]) == "—":
+            kpts.append(f"{s} none detected ({e['bin']} m bin)")
+        else:
+            kpts.append(f"{s} {_f(e['visible_keypoints'], 1)} of 17 ({e['bin']} m bin)")
     run = Path(r["run"])
     files = [f"figure {run / 'figure.png'}"]
     if "run.rrd" in r["outputs"]:

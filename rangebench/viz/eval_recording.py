@@ -15,6 +15,9 @@ from rangebench.viz.recording import (DET, GT, SOURCE_COLORS, VIDEO, Recording, 
 
 log = logging.getLogger(__name__)
 
+HOW_TO_READ = ("**The video:** green = ground truth, labelled `c<id> series distance · detected or missed · "
+               "predicted intent ✓/✗`; red = detections, labelled with their score; faint grid = the sweep's "
+               "tiles. Hover a keypoint for its name.")
 BAR_METRICS = ("detection_rate", "visible_keypoints", "oks_ap", "intent_accuracy")
 
 
@@ -128,7 +131,7 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
             for m in BAR_METRICS:
                 vals = [e.get(m) if e.get(m) is not None else math.nan for e in es]
                 rec.log_bar_chart(f"{m}/{s}", vals, lo, width, SOURCE_COLORS.get(s, (150, 150, 150)))
-        rec.log_text("summary", summary_text)
+        rec.log_text("summary", summary_text + "\n\n" + HOW_TO_READ)
         rec.close()
     except BaseException:
         rec.abort()

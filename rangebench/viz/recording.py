@@ -18,8 +18,8 @@ look the same everywhere):
 Timelines: ``frame`` (sequence, composite frame index), ``time`` (duration, seconds of
 the clip) and ``range_m`` (sequence, lower bin edge in metres, for per-bin metrics).
 
-Labels: one per character (its ground-truth box: id, series, distance, detected or
-missed, intent) and a score per detection; keypoint names are not drawn
+Labels: one per character (at its ground-truth foot point: id, series, distance,
+detected or missed, intent) and a score per detection; keypoint names are not drawn
 (``show_labels=False``) but the annotation context still names each keypoint on hover,
 and so do the 3D character anchors.
 
@@ -165,7 +165,7 @@ class Recording:
             return
         self.stream.log(TILES, rr.Boxes2D(array=t, array_format=rr.Box2DFormat.XYXY,
                                           labels=[f"tile:{i}" for i in range(len(t))],
-                                          colors=[(255, 255, 255, 70)], radii=1.0, show_labels=False),
+                                          colors=[(255, 255, 255, 45)], radii=1.0, show_labels=False),
                         static=True)
 
     def log_video_asset(self, path: str | Path, frames: Sequence[int] | None = None,
@@ -236,9 +236,9 @@ class Recording:
 
     def log_ground_truth(self, frame: int, xyxy_px, kpt_xy_px, kpt_vis, labels: Sequence[str],
                          foot_px=None, entity: str = GT, keys: Sequence | None = None) -> None:
-        """Ground truth of one frame: boxes (n, 4) with labels (e.g. ``"c3 avatar 42 m"``,
-        the one label drawn per character), keypoints (n, 17, 2) with COCO visibility
-        (n, 17) (v > 0 drawn) and foot points (n, 2) (the label on hover only). ``keys``
+        """Ground truth of one frame: boxes (n, 4), keypoints (n, 17, 2) with COCO
+        visibility (n, 17) (v > 0 drawn) and foot points (n, 2) carrying the one label
+        drawn per character (e.g. ``"c3 avatar 42 m"``; on the box without feet). ``keys``
         (n,): per-person keypoint entity names (e.g. ``"c3"``), stable across frames;
         default the instance index."""
         self.set_frame(frame)
@@ -246,13 +246,16 @@ class Recording:
         kxy = np.asarray(kpt_xy_px, float).reshape(-1, 17, 2)
         vis = np.asarray(kpt_vis).reshape(-1, 17)
         if len(xyxy):
+            # the label is drawn once, at the foot point (box labels wrap to the box width:
+            # unreadable on a distant person); the box shows it on hover
             self.stream.log(f"{entity}/boxes", rr.Boxes2D(array=xyxy, array_format=rr.Box2DFormat.XYXY,
                                                           labels=list(labels), colors=[GT_COLOR], radii=1.0,
-                                                          class_ids=[PERSON_CLASS_ID] * len(xyxy)))
+                                                          class_ids=[PERSON_CLASS_ID] * len(xyxy),
+                                                          show_labels=foot_px is None))
             if foot_px is not None:
                 self.stream.log(f"{entity}/feet", rr.Points2D(np.asarray(foot_px, float).reshape(-1, 2),
                                                               labels=list(labels), colors=[GT_COLOR], radii=3.0,
-                                                              show_labels=False))
+                                                              show_labels=True))
         else:
             self.stream.log(f"{entity}/boxes", rr.Clear(recursive=False))
             self.stream.log(f"{entity}/feet", rr.Clear(recursive=False))
