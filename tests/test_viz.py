@@ -139,10 +139,10 @@ def test_character_label_is_one_compact_line():
 
     a = {"character_id": 3, "source": "avatar", "distance_m": 41.6}
     assert character_label(a, None, None) == "c3 avatar 42 m"
-    assert character_label(a, True, {"intent_pred": None}) == "c3 avatar 42 m · detected"
-    assert character_label(a, True, {"intent_pred": "go away", "intent": "go away", "c10": 0.8}) == \
-        "c3 avatar 42 m · detected · go away ✓"
-    assert character_label(a, False, {"intent_pred": "dancing", "intent": "laughing"}) == \
+    assert character_label(a, 0.814, {"intent_pred": None}) == "c3 avatar 42 m · detected 0.81"
+    assert character_label(a, 0.5, {"intent_pred": "go away", "intent": "go away", "c10": 0.8}) == \
+        "c3 avatar 42 m · detected 0.50 · go away ✓"
+    assert character_label(a, float("nan"), {"intent_pred": "dancing", "intent": "laughing"}) == \
         "c3 avatar 42 m · missed · dancing ✗ (is laughing)"
 
 

@@ -9,7 +9,7 @@ import typer
 from rich import box
 from rich.table import Table
 
-from rangebench.commands._common import JSON_OPTION, emit, err_console, out_console
+from rangebench.commands._common import JSON_OPTION, emit, out_console
 from rangebench.commands._workers import RAY_OPTION, WORKERS_OPTION, workers_from_cli
 from rangebench.errors import RangebenchError
 
@@ -148,6 +148,4 @@ def register(app: typer.Typer) -> None:
                            intent_model=intent_model, intent=intent, rerun=not no_rerun, seed=seed,
                            reuse_detections=not no_cache, progress=True, workers=workers_from_cli(workers, ray))
         result = run_eval(opts)
-        if result["detections_cached"] and not as_json:
-            err_console.print(f"reused {Path(result['run']) / 'detections.json'} (same model, backend, tiles, stride)")
         emit(result, as_json, print_result)

@@ -362,7 +362,7 @@ def run_eval(opts: EvalOptions) -> dict:
     dets = _cached_detections(run, key, frames) if opts.reuse_detections else None
     cached = dets is not None
     if cached:
-        log.info("reusing %s (same model, backend, tiles and stride)", run.path / DETECTIONS)
+        progress.message(f"reusing {run.path / DETECTIONS} (same model, backend, tiles and stride)")
         tracker = read_json(run.path / MANIFEST, "eval manifest").get("tracker", "cached")
     elif opts.workers is not None and opts.workers.parallel:
         from rangebench.evaluate.shard import sweep_sharded

@@ -15,8 +15,8 @@ from rangebench.viz.recording import (DET, GT, SOURCE_COLORS, VIDEO, Recording, 
 
 log = logging.getLogger(__name__)
 
-HOW_TO_READ = ("**The video:** green = ground truth, labelled `c<id> series distance · detected or missed · "
-               "predicted intent ✓/✗`; red = detections, labelled with their score; faint grid = the sweep's "
+HOW_TO_READ = ("**The video:** green = ground truth, labelled `c<id> series distance · detected (score) or "
+               "missed · predicted intent ✓/✗`; red = detections, labelled with their score; faint grid = the sweep's "
                "tiles. Hover a keypoint for its name.")
 BAR_METRICS = ("detection_rate", "visible_keypoints", "oks_ap", "intent_accuracy")
 
@@ -59,11 +59,16 @@ def _intent_label(row: dict | None) -> str:
     return f" · {row['intent_pred']} {ok}"
 
 
-def character_label(ann: dict, detected: bool | None, row: dict | None) -> str:
-    """The one label drawn per character: ``"c3 avatar 42 m · detected · go away ✓"``
-    (``detected`` None: not known for this frame, left out)."""
+def character_label(ann: dict, score: float | None, row: dict | None) -> str:
+    """The one label drawn per character: ``"c3 avatar 42 m · detected 0.81 · go away ✓"``.
+    ``score``: of the detection matched to it, NaN when it was missed, None when not known
+    for this frame (left out). The score is repeated here because the matched box's own
+    score label sits under this one."""
     head = f"c{ann.get('character_id', '?')} {ann.get('source', '')} {float(ann.get('distance_m', math.nan)):.0f} m"
-    found = "" if detected is None else (" · detected" if detected else " · missed")
+    if score is None:
+        found = ""
+    else:
+        found = f" · detected {score:.2f}" if np.isfinite(score) else " · missed"
     return head + found + _intent_label(row)
 
 
@@ -97,12 +102,13 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
                 d = dets_by_frame.get(f, PoseDetections.empty())
                 rec.log_pose_detections(DET, f, d)
                 m = matches.get(f)
-                found = None if m is None else {int(ai) for ai, j in zip(m.ann_idx, m.det_idx) if j >= 0}
+                found = None if m is None else {int(ai): float(d.score[j]) for ai, j in zip(m.ann_idx, m.det_idx)
+                                                if j >= 0}
                 n_vis = n_match = 0
                 if run.gt is not None:
                     idx, xyxy, kxy, vis = run.gt.frame_arrays(f)
                     anns = [run.gt.annotations[i] for i in idx]
-                    labels = [character_label(a, None if found is None else int(i) in found,
+                    labels = [character_label(a, None if found is None else found.get(int(i), math.nan),
                                               intent_of.get((int(a.get("sequence", 0)), int(a.get("character_id", -1)))))
                               for i, a in zip(idx, anns)]
                     feet = [a.get("foot_px", [(b[0] + b[2]) / 2, b[3]]) for a, b in zip(anns, xyxy)]

@@ -151,7 +151,7 @@ class Recording:
         ``frame`` is given (a sequence's placements at its first frame)."""
         a = np.atleast_2d(np.asarray(anchors_m, float))
         colors = [SOURCE_COLORS.get(s, (200, 200, 200)) for s in (sources or ["avatar"] * len(a))]
-        arch = rr.Points3D(a, labels=list(labels), colors=colors, radii=0.4, show_labels=False)
+        arch = rr.Points3D(a, labels=list(labels), colors=colors, radii=1.0, show_labels=False)
         if frame is None:
             self.stream.log(CHARACTERS, arch, static=True)
         else:
