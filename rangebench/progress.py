@@ -242,4 +242,4 @@ class ConsoleReporter(Reporter):
         return self.plain.start(description, total, unit)
 
     def message(self, text: str) -> None:
-        self.console.print(text, highlight=False, markup=False)
+        self.console.print(text, highlight=False, markup=False, soft_wrap=True)
