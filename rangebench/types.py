@@ -35,6 +35,11 @@ COCO_SIGMAS = np.array(
      0.107, 0.107, 0.087, 0.087, 0.089, 0.089]
 )
 
+# The paper's keypoint cut: a detected keypoint counts as visible when its confidence is
+# > 0.5 (visible-keypoint counts, foot points). Intent normalisation keeps a keypoint at
+# >= this value (``rangebench.intent.normalize``, part of the shipped model's input).
+KPT_CONF_VISIBLE = 0.5
+
 INTENTS: tuple[str, ...] = (
     "affection", "come to me", "dancing", "disapproval", "enthusiastic",
     "go away", "happy to see you", "laughing", "surprise", "we have a deal",
@@ -303,7 +308,7 @@ class PoseDetections:
                               self.kpt_conf[idx], self.track_id[idx],
                               tuple(self.source[i] for i in idx))
 
-    def foot_px(self, kpt_conf_min: float = 0.5) -> np.ndarray:
+    def foot_px(self, kpt_conf_min: float = KPT_CONF_VISIBLE) -> np.ndarray:
         """Foot point of each detection (n, 2): the mean of its ankle keypoints with
         confidence > ``kpt_conf_min``, else the bottom centre of its box. Used for every
         distance computed from detections (eval's geometry, live replay)."""

@@ -16,7 +16,7 @@ from evalscene import build_run  # noqa: E402
 from rangebench.detect import DetectorConfig, TileConfig
 from rangebench.evaluate.pipeline import (EvalOptions, detections_to_coco, detector_key, foot_pixel, run_eval,
                                           store_detections)
-from rangebench.evaluate.runfolder import load_run
+from rangebench.runfolder import load_run
 from rangebench.types import PoseDetections
 
 TILES = TileConfig(full_frame=False)

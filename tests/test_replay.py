@@ -21,7 +21,7 @@ from rangebench.runio import write_json_atomic
 from rangebench.telemetry import poses_for_frames, quantize_sample, read_tlog, write_tlog
 from rangebench.telemetry.live import (LOST, RECEIVING, STALE, WAITING, FaultPlan, LinkState, LinkStats, SeqTracker,
                                        normalize_device, send_tlog)
-from rangebench.telemetry.replay import ReplayConfig, detection_distances, replay
+from rangebench.replay import ReplayConfig, detection_distances, replay
 from rangebench.types import TelemetrySample
 from tests.conftest import ROOT, run_cli
 

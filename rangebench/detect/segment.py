@@ -1,7 +1,8 @@
 """Instance segmentation with a user-supplied ultralytics model (``*-seg.pt``).
 
-Kept in ``rangebench.detect`` so that ultralytics is imported in one place. Used by user
-footage (ground masks from a segmenter) and by cutout extraction (person masks).
+Kept in ``rangebench.detect`` beside the pose backends (``backend.py``); ultralytics is
+imported nowhere else but ``rangebench.track.bytetrack`` (its ByteTrack). Used by user footage (ground masks from a segmenter)
+and by cutout extraction (person masks).
 """
 
 from __future__ import annotations

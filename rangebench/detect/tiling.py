@@ -59,7 +59,8 @@ def _starts(length_px: int, tile_px: int, overlap_px: int) -> list[int]:
     return sorted(set(starts))
 
 
-def tile_grid(width_px: int, height_px: int, tile_px: int = 640, overlap_px: int = 128) -> list[tuple[int, int, int, int]]:
+def tile_grid(width_px: int, height_px: int, tile_px: int = TileConfig.tile_px,
+              overlap_px: int = TileConfig.overlap_px) -> list[tuple[int, int, int, int]]:
     """Tiles ``(x0, y0, x1, y1)`` (x1/y1 exclusive) covering the image, row-major.
 
     Neighbours overlap by at least ``overlap_px``; the last column/row is flush with the

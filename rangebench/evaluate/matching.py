@@ -6,10 +6,9 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from rangebench.boxes import box_iou
-from rangebench.types import COCO_SIGMAS
+from rangebench.types import COCO_SIGMAS, KPT_CONF_VISIBLE
 
 IOU_MATCH = 0.3  # the paper's Park threshold
-KPT_CONF_VISIBLE = 0.5  # "keypoints with confidence > 0.5"
 
 
 def iou_matrix(a_xyxy, b_xyxy) -> np.ndarray:

@@ -8,14 +8,14 @@ a character that was never matched) and becomes null in JSON.
 from __future__ import annotations
 
 import math
-from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
 
-from rangebench.evaluate.binning import assign_bins, bin_label, bootstrap_means, first_crossing, interval
+from rangebench.binning import assign_bins, bin_label, bootstrap_means, first_crossing, interval
 from rangebench.evaluate.matching import IOU_MATCH, KPT_CONF_VISIBLE, match_frame, oks, visible_keypoints
+from rangebench.runfolder import GroundTruthSet, is_visible  # noqa: F401  (the ground truth's owner)
 from rangebench.types import PoseDetections
 
 C10_CONFIDENT = 0.8  # c10 threshold for the "confident" accuracy/coverage columns
@@ -31,40 +31,6 @@ class FrameMatch:
     det_idx: np.ndarray  # (n_gt,)
     iou: np.ndarray  # (n_gt,)
     oks: np.ndarray  # (n_gt,) NaN where unmatched
-
-
-def is_visible(ann: dict) -> bool:
-    """Whether an annotation shows any of its character. ``place`` keeps an annotation for
-    a character that is inside the image but wholly hidden (behind a canopy): such a
-    frame is not one "where the placement is visible" and must not count as a miss."""
-    w, h = ann["bbox"][2], ann["bbox"][3]
-    return float(ann.get("occluded_fraction", 0.0)) < 1.0 and w > 0 and h > 0
-
-
-@dataclass
-class GroundTruthSet:
-    """COCO keypoint ground truth of a run, indexed by frame (= image id)."""
-
-    images: list[dict]
-    annotations: list[dict]
-    by_frame: dict[int, list[int]] = field(default_factory=dict)
-
-    def __post_init__(self):
-        if not self.by_frame:
-            by = defaultdict(list)
-            for i, a in enumerate(self.annotations):
-                if is_visible(a):
-                    by[int(a["image_id"])].append(i)
-            self.by_frame = dict(by)
-
-    def frame_arrays(self, frame: int) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
-        """(annotation indices, xyxy (n, 4), keypoints (n, 17, 2), visibility (n, 17)) of a frame."""
-        idx = self.by_frame.get(int(frame), [])
-        anns = [self.annotations[i] for i in idx]
-        xyxy = np.array([[a["bbox"][0], a["bbox"][1], a["bbox"][0] + a["bbox"][2], a["bbox"][1] + a["bbox"][3]]
-                         for a in anns], float).reshape(-1, 4)
-        kp = np.array([a["keypoints"] for a in anns], float).reshape(-1, 17, 3)
-        return idx, xyxy, kp[:, :, :2], kp[:, :, 2].astype(np.int64)
 
 
 def match_frames(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections], frames: Sequence[int],

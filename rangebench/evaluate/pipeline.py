@@ -6,9 +6,7 @@ Outputs (``docs/run-folder.md``): ``detections.json``, ``tracks.json``, ``metric
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
 import json
 import logging
 import math
@@ -21,17 +19,17 @@ import numpy as np
 
 from rangebench import progress, runio
 from rangebench.errors import RangebenchError
-from rangebench.evaluate.binning import parse_bins
+from rangebench.binning import parse_bins
 from rangebench.evaluate.coco import oks_ap
-from rangebench.evaluate.matching import IOU_MATCH, KPT_CONF_VISIBLE
+from rangebench import runfolder as rf
+from rangebench.evaluate.matching import IOU_MATCH
 from rangebench.evaluate.metrics import FrameMatch, bin_table, match_frames, park_rows, resort_rows
-from rangebench.evaluate.runfolder import RunFolder, load_run, read_json
+from rangebench.runfolder import DETECTIONS, EVAL_MANIFEST, RunFolder, from_coco_results, load_run, read_json, \
+    to_coco_results
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
 
-DETECTIONS = "detections.json"
-MANIFEST = "eval_manifest.json"
 
 
 @dataclass(frozen=True)
@@ -66,15 +64,11 @@ class EvalOptions:
 
 def detections_to_coco(dets_by_frame: dict[int, PoseDetections]) -> list[dict]:
     """COCO results list of all frames (the detect module's row format), ordered by frame."""
-    from rangebench.detect import to_coco_results
-
     return [row for f in sorted(dets_by_frame) for row in to_coco_results(f, dets_by_frame[f])]
 
 
 def detections_from_coco(results: list[dict], frames) -> dict[int, PoseDetections]:
     """Inverse of ``detections_to_coco``; every frame in ``frames`` gets an entry."""
-    from rangebench.detect import from_coco_results
-
     out = from_coco_results(results)
     for f in frames:
         out.setdefault(int(f), PoseDetections.empty())
@@ -98,13 +92,13 @@ def store_detections(run_dir: Path, results: list[dict], key: dict, tracker: str
     """Write ``detections.json`` and, at once, the cache key with the file's hash into
     ``eval_manifest.json``, so that a crash later in the eval can never pair these
     detections with another key (a later eval reuses them only on an equal key)."""
-    runio.write_json_atomic(run_dir / DETECTIONS, results, indent=None)
-    _write_manifest(run_dir, {"detections_cache": {"key": key, "sha256": runio.file_sha256(run_dir / DETECTIONS)},
-                              "tracker": tracker, "complete": False})
+    sha = rf.write_detections(run_dir, results)
+    rf.write_eval_manifest(run_dir, {"detections_cache": {"key": key, "sha256": sha}, "tracker": tracker,
+                                     "complete": False})
 
 
 def _cached_detections(run: RunFolder, key: dict, frames) -> dict[int, PoseDetections] | None:
-    det_path, man_path = run.path / DETECTIONS, run.path / MANIFEST
+    det_path, man_path = run.path / DETECTIONS, run.path / EVAL_MANIFEST
     if not det_path.exists() or not man_path.exists():
         return None
     try:
@@ -112,7 +106,10 @@ def _cached_detections(run: RunFolder, key: dict, frames) -> dict[int, PoseDetec
         cache = man.get("detections_cache", {})
         if cache.get("key") != _plain(key) or cache.get("sha256") != runio.file_sha256(det_path):
             return None
-        return detections_from_coco(read_json(det_path, "detections"), frames)
+        dets = rf.read_detections(det_path)
+        for f in frames:
+            dets.setdefault(int(f), PoseDetections.empty())
+        return dets
     except (RangebenchError, KeyError, TypeError, ValueError) as e:
         log.warning("ignoring the detections cache: %s", e)
         return None
@@ -195,7 +192,7 @@ def _resort_subjects(run: RunFolder) -> dict[int, tuple[int, str | None]]:
 
 def foot_pixel(dets: PoseDetections, i: int) -> np.ndarray:
     """Foot point (2,) px of detection ``i`` (``PoseDetections.foot_px``)."""
-    return dets.foot_px(KPT_CONF_VISIBLE)[i]
+    return dets.foot_px()[i]
 
 
 def geometric_distances(run: RunFolder, dets_by_frame, track: dict[int, int | None]) -> dict[int, float]:
@@ -260,30 +257,6 @@ def _row_intent(r: dict, clf, seq_intent, series_frames, dets_by_frame) -> None:
 
 
 # ----------------------------------------------------------------------------- outputs
-
-BIN_CSV_COLUMNS = ("bin", "lo_m", "hi_m", "series", "n_characters", "n_frames", "mean_distance_m",
-                   "detection_rate", "detection_rate_ci", "visible_keypoints", "visible_keypoints_ci",
-                   "n_with_keypoints", "oks_mean", "oks_ap", "oks_ap50", "intent_accuracy", "intent_accuracy_ci",
-                   "n_intent", "c10_mean", "acc_at_c10_0.8", "coverage_c10_0.8")
-
-
-def bins_csv(table: list[dict]) -> str:
-    """The binned table as CSV; each interval becomes ``<name>_lo`` / ``<name>_hi``."""
-    header = []
-    for c in BIN_CSV_COLUMNS:
-        header += [f"{c}_lo", f"{c}_hi"] if c.endswith("_ci") else [c]
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for e in table:
-        row = []
-        for c in BIN_CSV_COLUMNS:
-            vals = e[c] if c.endswith("_ci") else [e[c]]
-            row += ["" if v is None or (isinstance(v, float) and not math.isfinite(v)) else
-                    (f"{v:.6g}" if isinstance(v, float) else v) for v in vals]
-        w.writerow(row)
-    return buf.getvalue()
-
 
 def _ap_function(run: RunFolder, frames: list[int], results: list[dict], matches: dict[int, FrameMatch]):
     """``ap_fn(lo, hi, series)`` for ``bin_table``: OKS AP of the evaluated frames'
@@ -363,7 +336,7 @@ def run_eval(opts: EvalOptions) -> dict:
     cached = dets is not None
     if cached:
         progress.message(f"reusing {run.path / DETECTIONS} (same model, backend, tiles and stride)")
-        tracker = read_json(run.path / MANIFEST, "eval manifest").get("tracker", "cached")
+        tracker = read_json(run.path / EVAL_MANIFEST, "eval manifest").get("tracker", "cached")
     elif opts.workers is not None and opts.workers.parallel:
         from rangebench.evaluate.shard import sweep_sharded
 
@@ -456,8 +429,7 @@ def run_eval(opts: EvalOptions) -> dict:
         "detections_cached": cached, "tracker": tracker, "intent": intent_note,
         "bins": table, "summary": summary,
     }
-    runio.write_text_atomic(run.path / "metrics.csv", bins_csv(table))
-    runio.write_json_atomic(run.path / "tracks.json", tracks_doc, indent=None)
+    rf.write_tracks(run.path, tracks_doc)
     t = time.perf_counter()
     from rangebench.viz.figures import park_figure
 
@@ -480,8 +452,8 @@ def run_eval(opts: EvalOptions) -> dict:
     timings["total_s"] = time.perf_counter() - t0
     result["outputs"] = outputs
     result["timings"] = {k: round(v, 3) for k, v in timings.items()}
-    runio.write_json_atomic(run.path / "metrics.json", dict(result, rows=rows))
-    _write_manifest(run.path, {
+    rf.write_metrics(run.path, result, rows, table)
+    rf.write_eval_manifest(run.path, {
         "detections_cache": {"key": key, "sha256": runio.file_sha256(run.path / DETECTIONS)},
         "tracker": tracker, "complete": True,
         "options": {"bins": opts.bins, "stride": stride, "protocol": protocol, "iou_min": opts.iou_min,
@@ -498,6 +470,3 @@ def _plain(obj):
     """JSON-plain copy (NaN -> None, numpy -> Python), as the outputs hold it."""
     return json.loads(runio.to_json(obj))
 
-
-def _write_manifest(run_dir: Path, doc: dict) -> None:
-    runio.write_json_atomic(run_dir / MANIFEST, doc)

@@ -4,7 +4,8 @@ Version ``NORM_VERSION`` = 1. Input: COCO-17 keypoints of one person over a wind
 ``kpt_xy`` (..., T, 17, 2) in pixels and ``conf`` (..., T, 17). Steps:
 
 1. **Valid keypoints.** A keypoint is valid when ``conf >= CONF_THRESHOLD`` (0.5, the
-   same cut the paper uses to count "visible" keypoints) and both coordinates are
+   value of the paper's visible-keypoint cut ``types.KPT_CONF_VISIBLE``, which counts
+   ``conf > 0.5``; ``>=`` here is part of normalisation version 1, the shipped model's input) and both coordinates are
    finite. A frame where the detector missed the person has conf 0 for every keypoint.
 2. **Centre (one per frame).** The hip centre of each frame is the mean of its valid
    hips (left/right hip, COCO 11 and 12; one hip when only one is valid). Frames
@@ -46,8 +47,10 @@ import warnings
 
 import numpy as np
 
+from rangebench.types import KPT_CONF_VISIBLE
+
 NORM_VERSION = 1
-CONF_THRESHOLD = 0.5
+CONF_THRESHOLD = KPT_CONF_VISIBLE
 MAX_GAP_FRAMES = 5
 SIZE_FROM_TORSO = 1.25
 SIZE_FROM_HEIGHT = 0.35

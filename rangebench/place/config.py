@@ -8,22 +8,22 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from rangebench.bodies import BODIES
 from rangebench.errors import RangebenchError
 
-BODIES = ("anny", "mannequin", "smplx")
 
 def default_bin_edges() -> np.ndarray:
     """The evaluation's default bins (``--bins 10m``: 10 m to 100 m, then 100-120,
     120-150, 150-200 and an open tail). Placement stratifies over the same edges so every
     bin the evaluation reports receives characters."""
-    from rangebench.evaluate.binning import parse_bins
+    from rangebench.binning import parse_bins
 
     return parse_bins("10m")
 
 
 def bin_labels(edges=None) -> list[str]:
     """``["0-10", ..., "150-200", "200+"]``."""
-    from rangebench.evaluate.binning import bin_label
+    from rangebench.binning import bin_label
 
     e = default_bin_edges() if edges is None else np.asarray(edges, float)
     return [bin_label(a, b) for a, b in zip(e[:-1], e[1:])]
@@ -31,7 +31,7 @@ def bin_labels(edges=None) -> list[str]:
 
 def bin_index(distance_m, edges=None) -> np.ndarray:
     """Bin of each distance (n,) -> (n,) int (-1 outside the edges)."""
-    from rangebench.evaluate.binning import assign_bins
+    from rangebench.binning import assign_bins
 
     return assign_bins(distance_m, default_bin_edges() if edges is None else np.asarray(edges, float))
 

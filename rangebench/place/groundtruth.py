@@ -6,23 +6,6 @@ import numpy as np
 
 from rangebench.types import COCO_KEYPOINTS, COCO_SKELETON, GroundTruthInstance
 
-TILE_PX = 640
-TILE_OVERLAP_PX = 128
-
-
-def sweep_tiles(width_px: int, height_px: int) -> list[tuple[int, int, int, int]]:
-    """The sweep's default tile grid (the detect module's definition)."""
-    from rangebench.detect.tiling import tile_grid
-
-    return tile_grid(width_px, height_px, TILE_PX, TILE_OVERLAP_PX)
-
-
-def fits_in_tile(xyxy_px, tiles) -> bool:
-    """True when the whole box lies inside at least one sweep tile."""
-    from rangebench.detect.tiling import fits_in_tile as _fits
-
-    return _fits(xyxy_px, tiles)
-
 
 def coco_category() -> dict:
     return {"id": 1, "name": "person", "supercategory": "person",

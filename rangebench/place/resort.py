@@ -13,7 +13,6 @@ import logging
 import os
 import shutil
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
@@ -21,8 +20,8 @@ import numpy as np
 
 from rangebench import camera as geo
 from rangebench import progress, runio
+from rangebench import runfolder as rf
 from rangebench.errors import RangebenchError
-from rangebench.place import groundtruth as gtmod
 from rangebench.place.plan import PLAN_HEIGHT_M, SequenceSpan, _facing_camera_yaw
 from rangebench.types import INTENTS, Placement
 
@@ -95,11 +94,12 @@ def plan_resort(cfg, scene) -> tuple[int, int, list]:
 def run_resort(cfg, scene, folder: Path, plan, *, show_progress: bool = True,
                on_sequence_done: Callable[[int], None] | None = None, debug: Callable | None = None) -> dict:
     """Render one clip per intent (``plan`` from ``plan_resort``) into ``folder``; resumable per clip."""
-    from rangebench.place.run import SEGMENTS, Placer, finish_common
+    from rangebench.place.finish import finish_run
+    from rangebench.place.placer import Placer
 
     n, per_clip, plans = plan
     L = cfg.sequence_length or scene.sequence_length
-    seg = folder / SEGMENTS
+    seg = folder / rf.SEGMENTS
     placer = Placer(scene, cfg, [])
     t0 = time.perf_counter()
     rendered = 0
@@ -141,7 +141,7 @@ def run_resort(cfg, scene, folder: Path, plan, *, show_progress: bool = True,
     for c, r in zip(clips, d_range):
         c["distance_range_m"] = r
     frame_to_scene = [i for _ in plans for i in range(n)]
-    summary = finish_common(folder, cfg, scene, "resort", frame_to_scene, images, anns, [p for p, _ in plans],
+    summary = finish_run(folder, cfg, scene, "resort", frame_to_scene, images, anns, [p for p, _ in plans],
                             sequences, timings, extra={"clips": clips, "intent": clips[0]["intent"] if len(clips) == 1 else None},
                             videos=[(folder / c["file"], c["frame_offset"]) for c in clips])
     shutil.rmtree(seg, ignore_errors=True)

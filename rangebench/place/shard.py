@@ -34,7 +34,7 @@ _worker_state: dict = {}
 
 def _worker_placer(spec: tuple, cfg, cutouts: list[dict]):
     """The scene and ``Placer`` of this worker process (built once per run)."""
-    from rangebench.place.run import Placer
+    from rangebench.place.placer import Placer
 
     key = (spec[0], spec[1].model_dump_json(), spec[2], cfg.fingerprint())
     if _worker_state.get("key") != key:

@@ -3,7 +3,8 @@ and ground map. Procedural scenes (``park``, ``resort``) render their own 4K foo
 (cached under ``footage/<name>/<key>/``); user scenes point at a real clip with its
 telemetry.
 
-The API used by ``place``, ``eval`` and ``replay``::
+The API used by ``place`` and ``rangebench scenes`` (eval and replay read the run folder
+instead, ``rangebench.runfolder``)::
 
     load_scene_config(name_or_path) -> SceneConfig     # pydantic; one-line RangebenchError on a bad field
     list_scenes() -> list[dict]                        # name, path, kind, rendered, folder
@@ -30,7 +31,8 @@ sampled at ((c + 0.5) d, (r + 0.5) d).
 """
 
 from rangebench.scenes.config import SceneConfig, load_scene_config
-from rangebench.scenes.footage import ProceduralFootage, SceneFootage, footage_root, list_scenes, open_scene
+from rangebench.scenes.catalog import list_scenes, open_scene
+from rangebench.scenes.footage import ProceduralFootage, SceneFootage, footage_root
 from rangebench.scenes.world import GROUND_CLASSES
 
 __all__ = ["GROUND_CLASSES", "ProceduralFootage", "SceneConfig", "SceneFootage", "footage_root", "list_scenes",

@@ -20,6 +20,7 @@ import numpy as np
 
 from rangebench import camera as geo
 from rangebench import progress as reporting
+from rangebench.runfolder import write_camera, write_poses
 from rangebench.runio import atomic_path, write_json_atomic
 from rangebench.scenes import world as W
 from rangebench.types import CameraModel, CameraPose, TelemetrySample
@@ -597,12 +598,8 @@ def _write_scene_files(job: _RenderJob, folder: Path) -> None:
 
     poses, ref, world = job.poses, job.ref, job.world
     write_tlog(folder / "clip.tlog", job.samples)
-    write_json_atomic(folder / "camera.json", {**job.cam.to_dict(), "geo_ref": {
-        "lat_deg": ref.lat_deg, "lon_deg": ref.lon_deg, "ground_alt_m": ref.ground_alt_m}})
-    with atomic_path(folder / "render_poses.npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, R_world_from_cam=np.stack([p.R_world_from_cam for p in poses]),
-                     position_m=np.stack([p.position_m for p in poses]), t_s=np.array([s.t_s for s in job.samples]))
+    write_camera(folder / "camera.json", job.cam, ref)
+    write_poses(folder / "render_poses.npz", poses, [s.t_s for s in job.samples])
     with atomic_path(folder / "world.npz") as tmp:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, classes=world.classes, extent_m=world.extent_m, texel_m=world.texel_m,

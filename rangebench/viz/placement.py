@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rangebench.detect.tiling import tile_grid
 from rangebench.viz.recording import open_recording
 
 
@@ -16,8 +17,6 @@ def write_place_recording(path: str | Path, cam, poses: list, fps: float, placem
                           videos: list[tuple[Path, int]]) -> Path:
     """Write ``path`` (atomically) for a finished placement run: ``poses`` one per global
     frame, ``videos`` [(mp4 path, global frame offset)] (one for park, one per resort clip)."""
-    from rangebench.place.groundtruth import sweep_tiles
-
     rec = open_recording(path, name=f"rangebench place {Path(path).parent.name}")
     try:
         n = len(poses)
@@ -37,7 +36,7 @@ def write_place_recording(path: str | Path, cam, poses: list, fps: float, placem
             rec.log_character_anchors([p.anchor_world_m for p in ps],
                                       [f"c{p.character_id} {p.source} {p.intent}" for p in ps],
                                       [p.source for p in ps], frame=first_frame.get(s, ps[0].frame_start))
-        rec.log_tile_grid(sweep_tiles(cam.width_px, cam.height_px))
+        rec.log_tile_grid(tile_grid(cam.width_px, cam.height_px))  # the sweep's default tiles
         for video, offset in videos:
             rec.log_video_asset(video, frame_offset=offset)
         by_frame: dict[int, list[dict]] = {}

@@ -1,4 +1,5 @@
-"""Reading a run folder (``docs/run-folder.md``) for evaluation."""
+"""Reading a run folder (``docs/run-folder.md``): ``load_run`` for eval and replay, and the
+readers of its single files."""
 
 from __future__ import annotations
 
@@ -8,9 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
+from rangebench.camera import GeoReference
 from rangebench.errors import RangebenchError, file_error
-from rangebench.evaluate.metrics import GroundTruthSet
-from rangebench.types import CameraModel, CameraPose
+from rangebench.runfolder.formats import from_coco_results
+from rangebench.runfolder.groundtruth import GroundTruthSet
+from rangebench.runfolder.names import CAMERA, GROUND_TRUTH, MANIFEST, METRICS_JSON, PLACEMENTS, POSES
+from rangebench.types import CameraModel, CameraPose, PoseDetections
 
 
 @dataclass(frozen=True)
@@ -82,15 +86,11 @@ def load_run(path: str | Path) -> RunFolder:
     path = Path(path)
     if not path.is_dir():
         raise file_error(path, "run folder not found")
-    man = read_json(path / "manifest.json", "run manifest")
+    man = read_json(path / MANIFEST, "run manifest")
     protocol = man.get("protocol", "park")
     if protocol not in ("park", "resort"):
-        raise file_error(path / "manifest.json", f"protocol: expected 'park' or 'resort', got {protocol!r}")
-    cam_doc = read_json(path / "camera.json", "camera model")
-    try:
-        cam = CameraModel.from_dict(cam_doc)
-    except (KeyError, TypeError, ValueError) as e:
-        raise file_error(path / "camera.json", f"not a camera model ({e})") from None
+        raise file_error(path / MANIFEST, f"protocol: expected 'park' or 'resort', got {protocol!r}")
+    cam = read_camera(path / CAMERA)
     clips = []
     if man.get("clips"):
         for i, c in enumerate(man["clips"]):
@@ -111,23 +111,63 @@ def load_run(path: str | Path) -> RunFolder:
         L = int(man.get("sequence_length", 120))
         seqs = [(i, a, min(a + L, n)) for i, a in enumerate(range(0, n, L))]
     run = RunFolder(path, man, protocol, cam, clips, seqs, float(man.get("fps", first["fps"])))
-    if (path / "poses.npz").exists():
-        try:
-            z = np.load(path / "poses.npz")
-            R, P = z["R_world_from_cam"], z["position_m"]
-            run.t_s = z["t_s"] if "t_s" in z else np.arange(len(P)) / run.fps
-        except Exception as e:
-            raise file_error(path / "poses.npz", f"unreadable camera poses ({e.__class__.__name__}: {e})") from None
-        if len(R) < n or len(P) < n:
-            raise file_error(path / "poses.npz", f"holds {min(len(R), len(P))} poses but the run has {n} frames")
-        try:
-            run.poses = [CameraPose(R[i], P[i]) for i in range(n)]
-        except ValueError as e:
-            raise file_error(path / "poses.npz", str(e)) from None
-    if (path / "ground_truth.json").exists():
-        run.gt = _load_gt(path / "ground_truth.json")
+    if (path / POSES).exists():
+        run.poses, run.t_s = read_poses(path / POSES, n, run.fps)
+    if (path / GROUND_TRUTH).exists():
+        run.gt = _load_gt(path / GROUND_TRUTH)
     elif protocol == "park":
-        raise file_error(path / "ground_truth.json", "ground truth not found (the park protocol needs it)")
-    if (path / "placements.json").exists():
-        run.placements = read_json(path / "placements.json", "placements").get("placements", [])
+        raise file_error(path / GROUND_TRUTH, "ground truth not found (the park protocol needs it)")
+    if (path / PLACEMENTS).exists():
+        run.placements = read_json(path / PLACEMENTS, "placements").get("placements", [])
     return run
+
+
+def read_camera(path: Path) -> CameraModel:
+    """The ``CameraModel`` of a ``camera.json`` (run or footage folder)."""
+    try:
+        return CameraModel.from_dict(read_json(path, "camera model"))
+    except (KeyError, TypeError, ValueError) as e:
+        raise file_error(path, f"not a camera model ({e})") from None
+
+
+def read_geo_ref(path: Path) -> GeoReference:
+    """The ``geo_ref`` of a ``camera.json``: where the scene's local ENU origin is on Earth."""
+    g = read_json(path, "camera model").get("geo_ref")
+    if not isinstance(g, dict) or "lat_deg" not in g or "lon_deg" not in g:
+        raise file_error(path, "geo_ref: expected {'lat_deg', 'lon_deg', 'ground_alt_m'} "
+                               "(needed to place live lat/lon in the scene)")
+    return GeoReference(float(g["lat_deg"]), float(g["lon_deg"]), float(g.get("ground_alt_m", 0.0)))
+
+
+def read_poses(path: Path, n: int, fps: float) -> tuple[list[CameraPose], np.ndarray]:
+    """The first ``n`` camera poses of a ``poses.npz`` and their times ``t_s`` (n,) (from
+    the file, else frame / ``fps``)."""
+    try:
+        z = np.load(path)
+        R, P = z["R_world_from_cam"], z["position_m"]
+        t_s = z["t_s"] if "t_s" in z else np.arange(len(P)) / fps
+    except Exception as e:
+        raise file_error(path, f"unreadable camera poses ({e.__class__.__name__}: {e})") from None
+    if len(R) < n or len(P) < n:
+        raise file_error(path, f"holds {min(len(R), len(P))} poses but the run has {n} frames")
+    try:
+        return [CameraPose(R[i], P[i]) for i in range(n)], t_s
+    except ValueError as e:
+        raise file_error(path, str(e)) from None
+
+
+def read_detections(path: Path, what: str = "detections") -> dict[int, PoseDetections]:
+    """``detections.json`` as ``{frame: PoseDetections}`` (frames without rows absent)."""
+    rows = read_json(path, what)
+    if not isinstance(rows, list):
+        raise file_error(path, "expected a COCO results list")
+    try:
+        return from_coco_results(rows)
+    except (KeyError, ValueError, TypeError) as e:
+        raise file_error(path, f"not COCO keypoint results ({e})") from None
+
+
+def read_metrics_rows(folder: Path) -> list[dict]:
+    """The per-character rows of ``metrics.json`` ([] when eval has not run)."""
+    path = Path(folder) / METRICS_JSON
+    return read_json(path, "metrics").get("rows", []) if path.exists() else []

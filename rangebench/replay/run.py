@@ -1,5 +1,9 @@
 """``rangebench replay``: replay an evaluated run in step with live (or logged) MAVLink.
 
+The replay stage sits beside evaluate: it reads the run folder (``rangebench.runfolder``),
+takes the telemetry stream from ``rangebench.telemetry`` (pure I/O) and re-measures the
+distances with ``rangebench.camera``.
+
 For every frame of the run, once the telemetry has passed the frame's time, the camera
 pose comes from the incoming stream (interpolated exactly as ``poses_for_frames`` does
 offline), each detection's foot point is cast onto the ground with it and the live
@@ -22,21 +26,22 @@ import numpy as np
 
 from rangebench import camera as geo
 from rangebench import progress
-from rangebench.errors import RangebenchError, file_error
+from rangebench import runfolder as rf
+from rangebench.binning import assign_bins, bin_label, parse_bins
+from rangebench.errors import RangebenchError
+from rangebench.evaluate.matching import IOU_MATCH, match_frame, visible_keypoints
 from rangebench.telemetry.log import GAP_S, SNAP_S, interpolate
 from rangebench.telemetry.live import LOST_AFTER_S, STALE_AFTER_S, LiveFeed, open_source
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
 
-KPT_CONF = 0.5
-
 
 def detection_distances(cam, pose, dets: PoseDetections) -> np.ndarray:
     """Slant range (m) camera -> foot point of each detection (n,); NaN above the horizon."""
     if not len(dets):
         return np.zeros(0)
-    return geo.pixel_to_ground(cam, pose, dets.foot_px(KPT_CONF)).slant_range_m
+    return geo.pixel_to_ground(cam, pose, dets.foot_px()).slant_range_m
 
 
 @dataclass
@@ -70,8 +75,6 @@ class _Bins:
         self.n, self.det, self.kpts = np.zeros(k, int), np.zeros(k, int), np.zeros(k)
 
     def add(self, distance_m: float, detected: bool, n_kpts: float) -> None:
-        from rangebench.evaluate.binning import assign_bins
-
         b = int(assign_bins([distance_m], self.edges)[0])
         if b < 0:
             return
@@ -81,8 +84,6 @@ class _Bins:
             self.kpts[b] += n_kpts
 
     def rows(self) -> list[dict]:
-        from rangebench.evaluate.binning import bin_label
-
         out = []
         for b in range(len(self.n)):
             if not self.n[b]:
@@ -110,31 +111,16 @@ class _Run:
 
 def load_replay_run(run_dir: str | Path) -> _Run:
     """What replay needs from a run folder (``docs/run-folder.md``)."""
-    from rangebench.detect import from_coco_results
-    from rangebench.evaluate.runfolder import load_run, read_json
-
-    run = load_run(run_dir)
+    run = rf.load_run(run_dir)
     path = Path(run_dir)
-    cam_doc = read_json(path / "camera.json", "camera model")
-    g = cam_doc.get("geo_ref")
-    if not isinstance(g, dict) or "lat_deg" not in g or "lon_deg" not in g:
-        raise file_error(path / "camera.json", "geo_ref: expected {'lat_deg', 'lon_deg', 'ground_alt_m'} "
-                                               "(needed to place live lat/lon in the scene)")
-    ref = geo.GeoReference(float(g["lat_deg"]), float(g["lon_deg"]), float(g.get("ground_alt_m", 0.0)))
-    rows = read_json(path / "detections.json", "detections (run `rangebench eval` first)")
-    if not isinstance(rows, list):
-        raise file_error(path / "detections.json", "expected a COCO results list")
-    try:
-        dets = from_coco_results(rows)
-    except (KeyError, ValueError, TypeError) as e:
-        raise file_error(path / "detections.json", f"not COCO keypoint results ({e})") from None
+    ref = rf.read_geo_ref(path / rf.CAMERA)
+    dets = rf.read_detections(path / rf.DETECTIONS, "detections (run `rangebench eval` first)")
     n = run.n_frames
     t_s = np.asarray(run.t_s, float)[:n] if run.t_s is not None else np.arange(n) / run.fps
     intent_pred = {}
-    if (path / "metrics.json").exists():  # eval's per-character rows carry the intent prediction
-        for r in read_json(path / "metrics.json", "metrics").get("rows", []):
-            if r.get("intent_pred"):
-                intent_pred[(int(r.get("sequence", 0)), int(r.get("character_id", -1)))] = r["intent_pred"]
+    for r in rf.read_metrics_rows(path):  # eval's per-character rows carry the intent prediction
+        if r.get("intent_pred"):
+            intent_pred[(int(r.get("sequence", 0)), int(r.get("character_id", -1)))] = r["intent_pred"]
     return _Run(path, run.camera, ref, t_s, run.poses, dets, run.gt, run.fps, run.clips, intent_pred)
 
 
@@ -178,8 +164,6 @@ class _Replay:
     """State of one replay: the run, the live feed, the rolling bins and what was placed."""
 
     def __init__(self, run: _Run, cfg: ReplayConfig, feed: LiveFeed, rec):
-        from rangebench.evaluate.binning import parse_bins
-
         self.run, self.cfg, self.feed, self.rec = run, cfg, feed, rec
         self.bins = _Bins(parse_bins(cfg.bins))
         self.per_frame: list[dict] = []
@@ -190,8 +174,6 @@ class _Replay:
 
     def place(self, i: int, k0: int, k1: int) -> None:
         """Frame ``i`` with the live pose interpolated between position samples k0, k1."""
-        from rangebench.evaluate.matching import IOU_MATCH, match_frame, visible_keypoints
-
         run, streams = self.run, self.feed.streams
         t_tel = float(run.t_s[i]) + self.cfg.time_offset_s
         a = streams.sample(k0)
@@ -199,7 +181,7 @@ class _Replay:
         pose = geo.pose_from_telemetry(s, run.ref)
         dets = run.dets.get(i, PoseDetections.empty())
         d = detection_distances(run.cam, pose, dets)
-        nk = visible_keypoints(dets.kpt_conf, KPT_CONF) if len(dets) else np.zeros(0)
+        nk = visible_keypoints(dets.kpt_conf) if len(dets) else np.zeros(0)
         tracks = {}
         for j in range(len(dets)):
             tid = int(dets.track_id[j])
@@ -256,8 +238,6 @@ class _Replay:
 def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
     """Replay a run against a telemetry source; writes ``replay.json`` into the run and
     returns its content. Ctrl-C ends the replay early and still writes the result."""
-    from rangebench.runio import write_json_atomic
-
     run = load_replay_run(run_dir)
     source = open_source(cfg.telemetry, speed=cfg.speed, baud=cfg.baud)
     feed = LiveFeed(source, stale_after_s=cfg.stale_after_s, lost_after_s=cfg.lost_after_s)
@@ -321,10 +301,10 @@ def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
     if rec is not None:
         _finish_rerun(rec, rp.bins, result)
         result["rerun"] = str(rec.path) if rec.path is not None else "spawn"
-    write_json_atomic(run.path / "replay.json", result)
+    rf.write_replay(run.path, result)
     if failure is not None:
         raise RangebenchError(f"replay {end_reason} (the frames replayed so far are in "
-                              f"{run.path / 'replay.json'})") from None
+                              f"{run.path / rf.REPLAY})") from None
     return result
 
 

@@ -1,0 +1,15 @@
+"""File names of a run folder (``docs/run-folder.md``)."""
+
+CONFIG = "config.yaml"
+MANIFEST = "manifest.json"
+CAMERA = "camera.json"
+POSES = "poses.npz"
+PLACEMENTS = "placements.json"
+GROUND_TRUTH = "ground_truth.json"
+DETECTIONS = "detections.json"
+TRACKS = "tracks.json"
+METRICS_CSV = "metrics.csv"
+METRICS_JSON = "metrics.json"
+EVAL_MANIFEST = "eval_manifest.json"
+REPLAY = "replay.json"
+SEGMENTS = ".segments"  # an unfinished place run's finished sequences (removed when it completes)
