@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from evalscene import build_run  # noqa: E402
 
 from rangebench.detect import DetectorConfig, TileConfig
-from rangebench.evaluate.pipeline import (EvalOptions, detections_to_coco, detector_key, foot_pixel, run_eval,
+from rangebench.evaluate.pipeline import (EvalOptions, detections_to_coco, detector_key, run_eval,
                                           store_detections)
 from rangebench.runfolder import load_run
 from rangebench.types import PoseDetections
@@ -74,11 +74,11 @@ def test_resort_central_track_and_geometry_distance(resort_run):
 def test_foot_pixel_falls_back_to_box_bottom():
     d = PoseDetections(np.array([[10, 20, 30, 100]], float), np.ones(1), np.full((1, 17, 2), 50.0),
                        np.zeros((1, 17)))
-    assert list(foot_pixel(d, 0)) == [20.0, 100.0]
+    assert list(d.foot_px()[0]) == [20.0, 100.0]
     conf = np.zeros((1, 17)); conf[0, 15] = 0.9
     kxy = np.zeros((1, 17, 2)); kxy[0, 15] = [22, 97]; kxy[0, 16] = [99, 99]
     d2 = PoseDetections(d.xyxy_px, d.score, kxy, conf)
-    assert list(foot_pixel(d2, 0)) == [22.0, 97.0]  # only the confident ankle
+    assert list(d2.foot_px()[0]) == [22.0, 97.0]  # only the confident ankle
 
 
 def test_cache_is_rejected_when_key_or_file_changes(resort_run, tmp_path):

@@ -15,9 +15,12 @@ PKG = Path(__file__).resolve().parent.parent / "rangebench"
 # detect and viz sit below the stages that feed them: scenes segment ground with a
 # segmentation model and bodies extract cutouts with the pose model (detect), and
 # place, evaluate and replay write their Rerun recordings and figures through viz.
+# The protocol interface and registry (``rangebench/protocols/__init__.py``) is at the
+# bottom, so place and eval can ask it for a protocol; the protocol plugins it finds at
+# run time (``protocols/park.py``, ...) are near the top, since they use every stage.
 LAYERS = [
     {"__init__", "__main__", "types", "errors", "boxes", "camera", "env", "runio", "runfolder", "video", "render",
-     "progress", "binning", "tiles"},
+     "progress", "binning", "schedule", "protocol interface"},
     {"telemetry"},
     {"detect"},
     {"viz"},
@@ -41,7 +44,10 @@ def module_name(path: Path) -> str:
 
 
 def unit_of(module: str) -> str:
-    """``rangebench.place.run`` -> ``place``; ``rangebench.camera`` -> ``camera``; ``rangebench`` -> ``__init__``."""
+    """``rangebench.place.run`` -> ``place``; ``rangebench.camera`` -> ``camera``; ``rangebench`` -> ``__init__``;
+    ``rangebench.protocols`` (the package's own module) -> ``protocol interface``."""
+    if module == "rangebench.protocols":
+        return "protocol interface"
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else "__init__"
 

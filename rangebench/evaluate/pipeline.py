@@ -11,25 +11,24 @@ import json
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
-from rangebench import progress, runio
-from rangebench.errors import RangebenchError
-from rangebench.binning import parse_bins
-from rangebench.evaluate.coco import oks_ap
+from rangebench import progress, protocols, runio
 from rangebench import runfolder as rf
+from rangebench.binning import parse_bins
+from rangebench.errors import RangebenchError
+from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import IOU_MATCH
-from rangebench.evaluate.metrics import FrameMatch, bin_table, match_frames, park_rows, resort_rows
+from rangebench.evaluate.metrics import FrameMatch, bin_table
 from rangebench.runfolder import DETECTIONS, EVAL_MANIFEST, RunFolder, from_coco_results, load_run, read_json, \
     to_coco_results
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
-
 
 
 @dataclass(frozen=True)
@@ -56,8 +55,33 @@ class EvalOptions:
     def __post_init__(self):
         if int(self.stride) < 1:
             raise RangebenchError(f"--stride: expected an integer >= 1, got {self.stride}")
-        if self.protocol not in (None, "park", "resort"):
-            raise RangebenchError(f"--protocol: expected park or resort, got {self.protocol!r}")
+        if self.protocol is not None:
+            protocols.get(self.protocol)  # one clear error naming the known protocols
+
+
+@dataclass
+class Tracked:
+    """A protocol's tracking of the evaluated frames: the detections with track ids,
+    ``tracker`` (None: keep the one the cached detections were stored with) and its
+    per-frame ``track`` (frame -> detection index of the followed person; protocols
+    that follow one person)."""
+
+    dets: dict[int, PoseDetections]
+    tracker: str | None
+    track: dict[int, int | None] | None = None
+
+
+@dataclass
+class Scored:
+    """A protocol's per-character rows (one per character per sequence, ``metrics.json``),
+    with what the rest of eval needs: ``per_char[(sequence, character_id)]`` = (frames,
+    detection index per frame, -1 none) for intent, the GT ``matches`` per frame (for OKS
+    AP and the recording; {} without matching) and ``tracks_doc`` (``tracks.json``)."""
+
+    rows: list[dict]
+    per_char: dict[tuple[int, int], tuple[list[int], list]]
+    matches: dict[int, FrameMatch] = field(default_factory=dict)
+    tracks_doc: dict = field(default_factory=dict)
 
 
 # ----------------------------------------------------------------------------- detections I/O
@@ -128,86 +152,6 @@ def _sweep(run: RunFolder, det_cfg, tile_cfg, frames: list[int], show_progress: 
                 out[clip.frame_offset + int(i)] = dets
     for f in frames:
         out.setdefault(f, PoseDetections.empty())
-    return out
-
-
-# ----------------------------------------------------------------------------- tracking
-
-def _track_park(run: RunFolder, dets_by_frame: dict[int, PoseDetections], stride: int) -> tuple[dict, str]:
-    """ByteTrack over the evaluated frames of each clip (ids restart per clip)."""
-    try:
-        from rangebench.track import ByteTrackAdapter
-    except ImportError:
-        log.warning("rangebench.track is not available: detections stay untracked")
-        return dets_by_frame, "none"
-    out = dict(dets_by_frame)
-    for clip in run.clips:
-        tracker = ByteTrackAdapter(run.fps / stride)
-        for f in sorted(f for f in dets_by_frame if clip.frame_offset <= f < clip.frame_offset + clip.n_frames):
-            out[f] = tracker.update(dets_by_frame[f])
-    return out, "bytetrack"
-
-
-def _track_resort(run: RunFolder, dets_by_frame: dict[int, PoseDetections]) -> tuple[dict, dict[int, int | None]]:
-    """The paper's central-person greedy tracker per clip. Returns detections with
-    track id 1 on the central track (-1 elsewhere) and frame -> detection index."""
-    try:
-        from rangebench.track import central_track
-    except ImportError:
-        raise RangebenchError("the resort protocol needs rangebench.track (central-person tracker), which is not "
-                              "available in this checkout") from None
-    out, track = dict(dets_by_frame), {}
-    size = (run.camera.width_px, run.camera.height_px)
-    for clip in run.clips:
-        fs = sorted(f for f in dets_by_frame if clip.frame_offset <= f < clip.frame_offset + clip.n_frames)
-        idx = central_track([dets_by_frame[f] for f in fs], size)
-        for f, j in zip(fs, idx):
-            track[f] = None if j is None else int(j)
-            d = dets_by_frame[f]
-            tid = np.full(len(d), -1)
-            if j is not None:
-                tid[j] = 1
-            out[f] = d.with_track_ids(tid)
-    return out, track
-
-
-def _resort_subjects(run: RunFolder) -> dict[int, tuple[int, str | None]]:
-    """Sequence -> (character id, intent) of the clip's one subject: from the sequence's
-    ground truth, else its clip in ``manifest.clips``, else the manifest's ``intent``."""
-    clips = run.manifest.get("clips") or []
-    out = {}
-    for s, a, b in run.sequences:
-        cid, intent = 0, run.manifest.get("intent")
-        for k, c in enumerate(clips):
-            off = int(c.get("frame_offset", 0))
-            if off <= a < off + int(c.get("n_frames", 0)):
-                cid, intent = int(c.get("character_id", k)), c.get("intent", intent)
-        if run.gt is not None:
-            ann = next((run.gt.annotations[i] for f in range(a, b) for i in run.gt.by_frame.get(f, [])), None)
-            if ann is not None:
-                cid, intent = int(ann.get("character_id", cid)), ann.get("intent", intent)
-        out[s] = (cid, intent)
-    return out
-
-
-def foot_pixel(dets: PoseDetections, i: int) -> np.ndarray:
-    """Foot point (2,) px of detection ``i`` (``PoseDetections.foot_px``)."""
-    return dets.foot_px()[i]
-
-
-def geometric_distances(run: RunFolder, dets_by_frame, track: dict[int, int | None]) -> dict[int, float]:
-    """Slant range camera -> foot point of the tracked detection, by casting the foot
-    pixel onto the ground plane with the run's camera model and pose."""
-    from rangebench.camera import pixel_to_ground
-
-    if run.poses is None:
-        raise RangebenchError(f"{run.path / 'poses.npz'}: camera poses not found (needed for per-frame distances)")
-    out = {}
-    for f, j in track.items():
-        if j is None:
-            continue
-        hit = pixel_to_ground(run.camera, run.poses[f], foot_pixel(dets_by_frame[f], j)[None])
-        out[f] = float(hit.slant_range_m[0]) if hit.hit[0] else math.nan
     return out
 
 
@@ -314,156 +258,151 @@ def _summary_text(result: dict) -> str:
 # ----------------------------------------------------------------------------- the pipeline
 
 def run_eval(opts: EvalOptions) -> dict:
-    """Evaluate one run folder; returns the result that ``--json`` prints."""
+    """Evaluate one run folder; returns the result that ``--json`` prints.
+
+    Cached-or-swept detections -> the protocol's tracker -> its per-character rows ->
+    intent -> distance bins -> outputs."""
     from rangebench.detect import DetectorConfig, TileConfig
 
-    t0 = time.perf_counter()
-    timings: dict[str, float] = {}
-    scale = None  # per-unit timings of a sharded sweep, for the manifest
-    det_cfg = opts.detector or DetectorConfig()
-    tile_cfg = opts.tiles or TileConfig()
+    clock = _Clock()
+    det_cfg, tile_cfg = opts.detector or DetectorConfig(), opts.tiles or TileConfig()
     edges = parse_bins(opts.bins)
     run = load_run(opts.run)
-    protocol = opts.protocol or run.protocol
-    stride = int(opts.stride)
-    frames = list(range(0, run.n_frames, stride))
-    timings["load_s"] = time.perf_counter() - t0
-
-    # detections: reuse when the same model/backend/tiles/stride produced them
-    t = time.perf_counter()
-    key = detector_key(det_cfg, tile_cfg, stride, run)
+    protocol = protocols.get(opts.protocol or run.protocol)
+    protocol.check_run(run)
+    frames = list(range(0, run.n_frames, int(opts.stride)))
+    clock.lap("load_s")
+    key = detector_key(det_cfg, tile_cfg, int(opts.stride), run)
     dets = _cached_detections(run, key, frames) if opts.reuse_detections else None
     cached = dets is not None
-    if cached:
-        progress.message(f"reusing {run.path / DETECTIONS} (same model, backend, tiles and stride)")
-        tracker = read_json(run.path / EVAL_MANIFEST, "eval manifest").get("tracker", "cached")
-    elif opts.workers is not None and opts.workers.parallel:
+    scale = None  # per-unit timings of a sharded sweep, for the manifest
+    if not cached:
+        dets, scale = _sweep_frames(run, opts, det_cfg, tile_cfg, frames, key)
+        clock.lap("sweep_s")
+    tracked = protocol.track(run, dets, int(opts.stride), cached)
+    clock.lap("track_s")
+    results, tracked.dets, tracker = _store(run, tracked, key, frames, cached)
+    clock.lap("detections_io_s")
+    scored = protocol.rows(run, tracked, frames, opts.iou_min)
+    scored.tracks_doc = {"tracker": tracker, **scored.tracks_doc}
+    intent_note = _intent(opts, scored, tracked.dets)
+    clock.lap("metrics_s")
+    table, summary = bin_table(scored.rows, edges, np.random.default_rng(opts.seed), opts.n_boot,
+                               _ap_function(run, frames, results, scored.matches))
+    clock.lap("bins_s")
+    result = _result(run, protocol.name, opts, det_cfg, tile_cfg, key, frames, results, scored, cached, tracker,
+                     intent_note, edges, table, summary)
+    _write_outputs(run, opts, result, scored, tracked.dets, frames, table, summary, det_cfg, tile_cfg, clock)
+    _write_manifest(run, opts, key, tracker, intent_note, cached, det_cfg, tile_cfg, result, scale)
+    return result
+
+
+def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], key: dict):
+    """The tiled sweep of the evaluated frames, on parallel workers when given
+    (``evaluate.shard``); returns (detections, per-unit timings or None)."""
+    if opts.workers is not None and opts.workers.parallel:
         from rangebench.evaluate.shard import sweep_sharded
 
-        dets, scale = sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress)
-        timings["sweep_s"] = time.perf_counter() - t
-    else:
-        dets = _sweep(run, det_cfg, tile_cfg, frames, opts.progress)
-        timings["sweep_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    track = None
-    if protocol == "resort":
-        # pure numpy and deterministic: cheap to redo, so cached detections need no stored track
-        dets, track = _track_resort(run, dets)
-        tracker = "central-greedy"
-    elif not cached:
-        dets, tracker = _track_park(run, dets, stride)
-    timings["track_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    results = detections_to_coco(dets)
-    if not cached:
-        store_detections(run.path, results, key, tracker)
-        from rangebench.evaluate.shard import clear_units
+        return sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress)
+    return _sweep(run, det_cfg, tile_cfg, frames, opts.progress), None
 
-        clear_units(run.path)
-        # metrics from the stored (rounded) values, so a re-bin from the cache gives
-        # exactly the numbers of this run
-        dets = detections_from_coco(results, frames)
-    timings["detections_io_s"] = time.perf_counter() - t
 
-    # per-character rows
-    t = time.perf_counter()
-    clf, seq_intent, intent_note = _load_intent(opts)
-    matches: dict[int, FrameMatch] = {}
-    if protocol == "park":
-        if run.gt is None:
-            raise RangebenchError(f"{run.path / 'ground_truth.json'}: ground truth not found (park needs it)")
-        matches = match_frames(run.gt, dets, frames, opts.iou_min)
-        rows = park_rows(run.gt, dets, matches)
-        per_char: dict[tuple[int, int], tuple[list[int], list]] = {}
-        for f in frames:
-            m = matches[f]
-            for ai, d in zip(m.ann_idx, m.det_idx):
-                a = run.gt.annotations[ai]
-                k = (int(a.get("sequence", 0)), int(a.get("character_id", 0)))
-                per_char.setdefault(k, ([], []))
-                per_char[k][0].append(f)
-                per_char[k][1].append(int(d))
-        tracks_doc = {"tracker": tracker, "frames": {str(f): {str(int(tid)): i for i, tid in enumerate(dets[f].track_id)
-                                                             if tid >= 0} for f in frames}}
-    else:
-        gt_dist = None
-        if run.gt is not None:
-            from rangebench.evaluate.matching import iou_matrix
+class _Clock:
+    """Stage timings (seconds) for ``metrics.json``."""
 
-            gt_dist = {}
-            for f in frames:
-                idx, xyxy, _, _ = run.gt.frame_arrays(f)
-                if not idx:
-                    continue
-                k = 0  # one subject per clip; with several, the one under the tracked box
-                if track.get(f) is not None and len(idx) > 1:
-                    k = int(np.argmax(iou_matrix(dets[f].xyxy_px[[track[f]]], xyxy)[0]))
-                gt_dist[f] = float(run.gt.annotations[idx[k]].get("distance_m", math.nan))
-        dist = geometric_distances(run, dets, track)
-        subjects = _resort_subjects(run)
-        rows = resort_rows(track, dets, run.sequences, frames, dist, gt_dist, subjects=subjects)
-        per_char = {}
-        for s, a, b in run.sequences:
-            fs = [f for f in frames if a <= f < b]
-            per_char[(s, subjects[s][0])] = (fs, [track.get(f) if track.get(f) is not None else -1 for f in fs])
-        tracks_doc = {"tracker": tracker, "central_track": {str(f): track.get(f) for f in frames},
-                      "distance_m": {str(f): v for f, v in dist.items()}}
+    def __init__(self):
+        self.t0 = self.t = time.perf_counter()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = now - self.t
+        self.t = now
+
+    def rounded(self) -> dict[str, float]:
+        return {k: round(v, 3) for k, v in {**self.laps, "total_s": time.perf_counter() - self.t0}.items()}
+
+
+def _store(run: RunFolder, tracked: Tracked, key: dict, frames: list[int], cached: bool):
+    """COCO rows of the tracked detections; fresh ones are stored and read back, so that
+    metrics come from the stored (rounded) values and a re-bin from the cache gives
+    exactly the numbers of this run. Returns (rows, detections, tracker)."""
+    tracker = tracked.tracker
+    if cached and tracker is None:
+        tracker = read_json(run.path / EVAL_MANIFEST, "eval manifest").get("tracker", "cached")
+    results = detections_to_coco(tracked.dets)
+    if cached:
+        progress.message(f"reusing {run.path / DETECTIONS} (same model, backend, tiles and stride)")
+        return results, tracked.dets, tracker
+    store_detections(run.path, results, key, tracker)
+    from rangebench.evaluate.shard import clear_units
+
+    clear_units(run.path)  # a sharded sweep's unit files, kept until detections.json is stored
+    return results, detections_from_coco(results, frames), tracker
+
+
+def _intent(opts: EvalOptions, scored: Scored, dets_by_frame) -> str:
+    """Fill the rows' intent predictions when a classifier is available; returns the note."""
+    clf, seq_intent, note = _load_intent(opts)
     if clf is not None:
-        _apply_intent(rows, clf, seq_intent, per_char, dets, opts.progress)
-    timings["metrics_s"] = time.perf_counter() - t
+        _apply_intent(scored.rows, clf, seq_intent, scored.per_char, dets_by_frame)
+    return note
 
-    t = time.perf_counter()
-    rng = np.random.default_rng(opts.seed)
-    table, summary = bin_table(rows, edges, rng, opts.n_boot, _ap_function(run, frames, results, matches))
-    timings["bins_s"] = time.perf_counter() - t
 
-    model_name = key["model"]
-    result = {
+def _result(run, protocol: str, opts, det_cfg, tile_cfg, key, frames, results, scored: Scored, cached, tracker,
+            intent_note, edges, table, summary) -> dict:
+    stride = int(opts.stride)
+    return {
         "run": str(run.path), "protocol": protocol, "stride": stride,
         "stride_note": stride_note(stride),
-        "model": model_name, "backend": det_cfg.backend, "imgsz": det_cfg.imgsz,
+        "model": key["model"], "backend": det_cfg.backend, "imgsz": det_cfg.imgsz,
         "tile_px": tile_cfg.tile_px, "overlap_px": tile_cfg.overlap_px, "full_frame": tile_cfg.full_frame,
         "iou_min": opts.iou_min, "bins_spec": opts.bins, "bin_edges_m": [float(e) for e in edges],
-        "n_frames_evaluated": len(frames), "n_detections": len(results), "n_characters": len(rows),
+        "n_frames_evaluated": len(frames), "n_detections": len(results), "n_characters": len(scored.rows),
         "detections_cached": cached, "tracker": tracker, "intent": intent_note,
         "bins": table, "summary": summary,
     }
-    rf.write_tracks(run.path, tracks_doc)
-    t = time.perf_counter()
+
+
+def _write_outputs(run, opts, result, scored: Scored, dets, frames, table, summary, det_cfg, tile_cfg,
+                   clock: _Clock) -> None:
+    """tracks.json, figure.png, run.rrd, then metrics.csv/json with the timings and outputs."""
     from rangebench.viz.figures import park_figure
 
+    rf.write_tracks(run.path, scored.tracks_doc)
+    stride = int(opts.stride)
     crossing = {s: v["drop_below_range_m"] for s, v in summary["series"].items()}
     park_figure(run.path / "figure.png", _plain(table),
-                title=f"{run.path.name}: {protocol}, {Path(model_name).name} ({det_cfg.backend}), "
+                title=f"{run.path.name}: {result['protocol']}, {Path(result['model']).name} ({det_cfg.backend}), "
                       f"tiles {tile_cfg.tile_px}px @ {det_cfg.imgsz}",
                 subtitle="" if stride == 1 else stride_note(stride),
-                intent_note=None if clf is not None else intent_note, threshold_range=crossing)
-    timings["figure_s"] = time.perf_counter() - t
+                intent_note=None if result["intent"] == "ok" else result["intent"], threshold_range=crossing)
+    clock.lap("figure_s")
     outputs = ["detections.json", "tracks.json", "metrics.csv", "metrics.json", "figure.png", "eval_manifest.json"]
     if opts.rerun:
-        t = time.perf_counter()
         from rangebench.viz.eval_recording import write_eval_recording
 
-        write_eval_recording(run.path / "run.rrd", run, frames, dets, matches, table, summary,
-                             tile_cfg, _summary_text(_plain(result)), opts.progress, rows=rows)
-        timings["rerun_s"] = time.perf_counter() - t
+        write_eval_recording(run.path / "run.rrd", run, frames, dets, scored.matches, table, summary,
+                             tile_cfg, _summary_text(_plain(result)), opts.progress, rows=scored.rows)
+        clock.lap("rerun_s")
         outputs.insert(5, "run.rrd")
-    timings["total_s"] = time.perf_counter() - t0
     result["outputs"] = outputs
-    result["timings"] = {k: round(v, 3) for k, v in timings.items()}
-    rf.write_metrics(run.path, result, rows, table)
+    result["timings"] = clock.rounded()
+    rf.write_metrics(run.path, result, scored.rows, table)
+
+
+def _write_manifest(run, opts, key, tracker, intent_note, cached, det_cfg, tile_cfg, result, scale) -> None:
     rf.write_eval_manifest(run.path, {
         "detections_cache": {"key": key, "sha256": runio.file_sha256(run.path / DETECTIONS)},
         "tracker": tracker, "complete": True,
-        "options": {"bins": opts.bins, "stride": stride, "protocol": protocol, "iou_min": opts.iou_min,
-                    "seed": opts.seed, "n_boot": opts.n_boot, "intent_model": opts.intent_model,
-                    "intent": intent_note, "rerun": opts.rerun, "detector": asdict(det_cfg), "tiles": asdict(tile_cfg)},
+        "options": {"bins": opts.bins, "stride": int(opts.stride), "protocol": result["protocol"],
+                    "iou_min": opts.iou_min, "seed": opts.seed, "n_boot": opts.n_boot,
+                    "intent_model": opts.intent_model, "intent": intent_note, "rerun": opts.rerun,
+                    "detector": asdict(det_cfg), "tiles": asdict(tile_cfg)},
         "detections_cached": cached, "timings": result["timings"], "sweep_scale_out": scale,
         "git_revision": runio.git_revision(),
         "versions": runio.versions(), "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     })
-    return result
 
 
 def _plain(obj):

@@ -21,11 +21,12 @@ log = logging.getLogger(__name__)
 
 
 def finish_run(folder: Path, cfg: PlaceConfig, scene, protocol: str, frame_to_scene: list[int], images: list,
-                  anns: list, placements: list[Placement], sequences: list[dict], timings: dict,
-                  extra: dict | None = None, videos: list | None = None) -> dict:
+               anns: list, placements: list[Placement], sequences: list[dict], timings: dict,
+               extra: dict | None = None, videos: list | None = None, warn_empty_bins: bool = False) -> dict:
     """Write ground_truth.json, placements.json, camera.json, poses.npz, config.yaml,
     place.rrd and manifest.json (last: its presence marks the run complete).
-    ``frame_to_scene[g]``: the scene frame under global frame ``g``."""
+    ``frame_to_scene[g]``: the scene frame under global frame ``g``; ``warn_empty_bins``:
+    log the distance bins no character landed in (protocols that fill every bin)."""
     t0 = time.perf_counter()
     doc = gtmod.coco_document(images, anns, {"description": f"rangebench place {scene.name} seed {cfg.seed}",
                                              "scene": scene.name, "seed": cfg.seed, "protocol": protocol})
@@ -73,7 +74,7 @@ def finish_run(folder: Path, cfg: PlaceConfig, scene, protocol: str, frame_to_sc
                 "sequences": sequences, "counts": counts, "timings": timings, **(extra or {}),
                 "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     empty = [lab for lab, c in per_bin.items() if c["total"] == 0]
-    if empty and protocol == "park":
+    if empty and warn_empty_bins:
         log.warning("distance bins without characters: %s", ", ".join(empty))
     summary = {"run": str(folder), "protocol": protocol, "scene": scene.name, "seed": cfg.seed, "n_frames": n,
                "n_sequences": len(sequences), "n_annotations": len(anns), "counts": counts, "per_bin": per_bin,

@@ -1,9 +1,10 @@
-"""Park sequences of ``place`` as units of work (``rangebench.schedule``): each worker
-reopens the scene, composites its sequences into the same ``.segments/seq_<s>.mp4`` +
-``seq_<s>.json`` files a serial run writes, and the run is finalized here as usual.
+"""The jobs of ``place`` (park sequences, resort clips) as units of work
+(``rangebench.schedule``): each worker reopens the scene, composites its jobs into the
+same ``.segments/<job>.mp4`` + ``<job>.json`` files a serial run writes, and the run is
+finalized here as usual.
 
-A sequence's pixels and ground truth depend only on the run's seed, its plan and its
-frames (per-frame noise streams are seeded by the global frame index), so which worker
+A job's pixels and ground truth depend only on the run's seed, its plan and its frames
+(per-frame noise streams are seeded by the global frame index), so which worker
 composites it, and in which order, does not change the run."""
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from rangebench import runio
 from rangebench.errors import RangebenchError
 
 
@@ -54,28 +54,27 @@ def _worker_placer(spec: tuple, cfg, cutouts: list[dict]):
     return _worker_state["placer"]
 
 
-def place_sequence_unit(spec: tuple, cfg, cutouts: list[dict], span, placements, seg_dir: str) -> dict:
-    """Worker side: composite one sequence into ``seg_dir`` (video first, then its ground-truth
-    part, which marks it done); returns its stage seconds and CPU seconds."""
+def place_job_unit(spec: tuple, cfg, cutouts: list[dict], job, seg_dir: str) -> dict:
+    """Worker side: composite one job (``place.run.Job``) into ``seg_dir`` (video first, then
+    its ground-truth part, which marks it done); returns its stage seconds and CPU seconds."""
+    from rangebench.place.jobs import render_job
+
     placer = _worker_placer(spec, cfg, cutouts)
-    seg = Path(seg_dir)
     before = dict(placer.stage_s)
     cpu0 = time.process_time()
-    part = placer.render_sequence(span, placements, seg / f"seq_{span.index:04d}.mp4")
-    runio.write_json_atomic(seg / f"seq_{span.index:04d}.json", part, indent=None)
+    render_job(placer, job, Path(seg_dir))
     return {"stage_s": {k: placer.stage_s[k] - before.get(k, 0.0) for k in placer.stage_s},
             "cpu_s": time.process_time() - cpu0}
 
 
-def place_sequences(scene, cfg, cutouts: list[dict], todo: list, seg: Path, workers,
-                    advance: Callable[[int], None] | None = None) -> dict:
-    """Composite the ``todo`` (span, placements) pairs on ``workers``; returns the summed
-    ``stage_s``, ``cpu_s``, the frames done and the per-unit timing rows (in sequence order)."""
+def place_jobs(scene, cfg, cutouts: list[dict], todo: list, seg: Path, workers,
+               advance: Callable[[int], None] | None = None) -> dict:
+    """Composite the ``todo`` jobs on ``workers``; returns the summed ``stage_s``, ``cpu_s``,
+    the frames done and the per-unit timing rows (in job order)."""
     from rangebench.schedule import Unit, run_units
 
     spec = scene_spec(scene)
-    units = [Unit(f"sequence {span.index}", place_sequence_unit, (spec, cfg, cutouts, span, placements, str(seg)),
-                  span.frame_stop - span.frame_start) for span, placements in todo]
+    units = [Unit(f"{job.kind} {job.index}", place_job_unit, (spec, cfg, cutouts, job, str(seg)), job.n_frames) for job in todo]
     stage: dict[str, float] = {}
     cpu = [0.0]
 

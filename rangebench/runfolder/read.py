@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rangebench import protocols
 from rangebench.camera import GeoReference
 from rangebench.errors import RangebenchError, file_error
 from rangebench.runfolder.formats import from_coco_results
@@ -88,8 +89,9 @@ def load_run(path: str | Path) -> RunFolder:
         raise file_error(path, "run folder not found")
     man = read_json(path / MANIFEST, "run manifest")
     protocol = man.get("protocol", "park")
-    if protocol not in ("park", "resort"):
-        raise file_error(path / MANIFEST, f"protocol: expected 'park' or 'resort', got {protocol!r}")
+    known = protocols.names()
+    if protocol not in known:
+        raise file_error(path / MANIFEST, f"protocol: expected one of {', '.join(map(repr, known))}, got {protocol!r}")
     cam = read_camera(path / CAMERA)
     clips = []
     if man.get("clips"):
@@ -115,8 +117,6 @@ def load_run(path: str | Path) -> RunFolder:
         run.poses, run.t_s = read_poses(path / POSES, n, run.fps)
     if (path / GROUND_TRUTH).exists():
         run.gt = _load_gt(path / GROUND_TRUTH)
-    elif protocol == "park":
-        raise file_error(path / GROUND_TRUTH, "ground truth not found (the park protocol needs it)")
     if (path / PLACEMENTS).exists():
         run.placements = read_json(path / PLACEMENTS, "placements").get("placements", [])
     return run

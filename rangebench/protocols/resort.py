@@ -1,0 +1,214 @@
+"""The Resort protocol (the paper's real-person study): one subject per clip, one clip per
+intent, the subject's distance sweeping the scene's range over the clip (walking away
+from or toward the drone while the drone drifts). Clips are ``composite_<k>.mp4`` on one
+global frame index. Eval follows the central person of each clip's first frame with the
+paper's greedy tracker and scores each sequence by how long that track is alive, its
+keypoints and its foot distance from geometry (no ground truth needed).
+
+Scenes of the Resort world, or configs saying ``protocol: resort``, follow it.
+CPU-sized defaults: 3 intents x 8 s (the paper: 10 intents x 30 s at 4K; pass
+``--intents 10 --seconds 30``). A shorter clip sweeps the same range faster.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rangebench import camera as geo
+from rangebench.errors import RangebenchError
+from rangebench.evaluate.matching import iou_matrix
+from rangebench.evaluate.metrics import resort_rows
+from rangebench.evaluate.pipeline import Scored, Tracked
+from rangebench.place.plan import PLAN_HEIGHT_M, SequenceSpan, _facing_camera_yaw
+from rangebench.place.jobs import Job, PlacePlan
+from rangebench.protocols import Protocol, register
+from rangebench.track import central_track
+from rangebench.types import INTENTS, Placement
+
+NEAR_M, FAR_M = 5.0, 65.0  # the protocol's distance span
+
+
+def subject_path(scene, n_frames: int, rng: np.random.Generator, away: bool) -> np.ndarray:
+    """Per-frame ground anchors (n_frames, 3) of a subject crossing the scene's range along
+    the drone's heading: on allowed ground, in full view at the clip's first and last frame."""
+    cam = scene.camera
+    p0, p1 = scene.poses[0], scene.poses[n_frames - 1]
+    fwd = p0.R_world_from_cam[:, 2][:2]
+    fwd = fwd / max(np.linalg.norm(fwd), 1e-9)
+    side = np.array([fwd[1], -fwd[0]])
+    lateral = float(rng.uniform(-1.5, 1.5))
+    ds = np.linspace(NEAR_M, FAR_M, 241)
+    pts = []
+    for d in ds:
+        g = geo.ground_point_at_slant_range(p0, float(d))
+        pts.append(np.full(3, np.nan) if g is None else g + np.r_[side * lateral, 0.0])
+    pts = np.array(pts)
+    ok = np.isfinite(pts).all(axis=1)
+    ids = np.full(len(pts), -1)
+    ids[ok] = scene.ground_class_at_world(pts[ok])
+    ok &= np.isin(ids, scene.allowed_ids)
+    for pose in (p0, p1):
+        for h in (0.0, PLAN_HEIGHT_M):
+            pr = geo.project(cam, pose, np.where(ok[:, None], pts, 0.0) + [0, 0, h])
+            ok &= pr.in_image
+    if ok.sum() < 2:
+        raise RangebenchError(f"scene {scene.name!r}: no placement-allowed ground ({', '.join(scene.allowed_classes)}) "
+                              f"in view along the drone's heading between {NEAR_M:g} and {FAR_M:g} m")
+    # the longest run of consecutive valid distances
+    best, start = (0, 0), None
+    for i, v in enumerate(np.r_[ok, False]):
+        if v and start is None:
+            start = i
+        elif not v and start is not None:
+            if i - start > best[1] - best[0]:
+                best = (start, i)
+            start = None
+    a, b = pts[best[0]], pts[best[1] - 1]
+    if not away:
+        a, b = b, a
+    u = np.linspace(0.0, 1.0, n_frames)[:, None]
+    return a + (b - a) * u
+
+
+def plan_subjects(cfg, scene) -> tuple[int, int, list]:
+    """``(frames per clip, sequences per clip, [(Placement, path (n, 3))])`` from the seed."""
+    n = int(round(cfg.resort_seconds * scene.fps))
+    if n > scene.n_frames:
+        raise RangebenchError(f"--seconds: the scene's clip has {scene.n_frames} frames ({scene.n_frames / scene.fps:g} s), "
+                              f"{n} were asked for")
+    L = cfg.sequence_length or scene.sequence_length
+    per_clip = -(-n // L)
+    rng = np.random.default_rng([cfg.seed, 0x5245534F])  # "RESO"
+    intents = [INTENTS[i] for i in rng.permutation(len(INTENTS))[: cfg.resort_intents]]
+    plans = []
+    for k, intent in enumerate(intents):
+        path = subject_path(scene, n, rng, away=(k % 2 == 0))
+        yaw = _facing_camera_yaw(path[n // 2], scene.poses[n // 2].position_m)
+        plans.append((Placement(k, "avatar", f"{intent}#{k}", intent, tuple(path[0]), yaw, k * per_clip, 0, n,
+                                float(rng.uniform(1.6, 1.9))), path))
+    return n, per_clip, plans
+
+
+def _clip_job(k: int, n: int, per_clip: int, L: int, p: Placement, path: np.ndarray, n_clips: int) -> Job:
+    return Job(k, f"clip_{k:04d}", f"clip {k + 1}/{n_clips} ({p.intent})", SequenceSpan(k, 0, n), [p],
+               video=f"composite_{k}.mp4", frame_offset=k * n, first_sequence=k * per_clip, sequence_length=L,
+               paths={p.character_id: path}, kind="clip")
+
+
+def subjects_by_sequence(run) -> dict[int, tuple[int, str | None]]:
+    """Sequence -> (character id, intent) of the clip's one subject: from the sequence's
+    ground truth, else its clip in ``manifest.clips``, else the manifest's ``intent``."""
+    clips = run.manifest.get("clips") or []
+    out = {}
+    for s, a, b in run.sequences:
+        cid, intent = 0, run.manifest.get("intent")
+        for k, c in enumerate(clips):
+            off = int(c.get("frame_offset", 0))
+            if off <= a < off + int(c.get("n_frames", 0)):
+                cid, intent = int(c.get("character_id", k)), c.get("intent", intent)
+        if run.gt is not None:
+            ann = next((run.gt.annotations[i] for f in range(a, b) for i in run.gt.by_frame.get(f, [])), None)
+            if ann is not None:
+                cid, intent = int(ann.get("character_id", cid)), ann.get("intent", intent)
+        out[s] = (cid, intent)
+    return out
+
+
+def geometric_distances(run, dets_by_frame, track: dict[int, int | None]) -> dict[int, float]:
+    """Slant range camera -> foot point of the tracked detection, by casting the foot
+    pixel onto the ground plane with the run's camera model and pose."""
+    if run.poses is None:
+        raise RangebenchError(f"{run.path / 'poses.npz'}: camera poses not found (needed for per-frame distances)")
+    out = {}
+    for f, j in track.items():
+        if j is None:
+            continue
+        hit = geo.pixel_to_ground(run.camera, run.poses[f], dets_by_frame[f].foot_px()[j][None])
+        out[f] = float(hit.slant_range_m[0]) if hit.hit[0] else math.nan
+    return out
+
+
+def gt_distances(run, dets_by_frame, track: dict[int, int | None], frames: list[int]) -> dict[int, float] | None:
+    """Ground-truth distance of the subject per frame (None without ground truth); with
+    several characters in a frame, the one under the tracked box."""
+    if run.gt is None:
+        return None
+    out = {}
+    for f in frames:
+        idx, xyxy, _, _ = run.gt.frame_arrays(f)
+        if not idx:
+            continue
+        k = 0
+        if track.get(f) is not None and len(idx) > 1:
+            k = int(np.argmax(iou_matrix(dets_by_frame[f].xyxy_px[[track[f]]], xyxy)[0]))
+        out[f] = float(run.gt.annotations[idx[k]].get("distance_m", math.nan))
+    return out
+
+
+class Resort(Protocol):
+    name = "resort"
+
+    def applies_to(self, scene_config) -> bool:
+        proc = getattr(scene_config, "procedural", None)
+        return getattr(proc, "world", None) == "resort" or getattr(scene_config, "protocol", None) == "resort"
+
+    def scene_frames(self, cfg, scene_config) -> int | None:
+        return int(round(cfg.resort_seconds * scene_config.fps))
+
+    def plan(self, scene, cfg, cutouts: list[dict]) -> PlacePlan:
+        """One clip per intent on one global frame index, the subject walking its path."""
+        n, per_clip, subjects = plan_subjects(cfg, scene)
+        L = cfg.sequence_length or scene.sequence_length
+        jobs = [_clip_job(k, n, per_clip, L, p, path, len(subjects)) for k, (p, path) in enumerate(subjects)]
+        spans = [SequenceSpan(s, s * L, min((s + 1) * L, n)) for s in range(per_clip)]
+        sequences = [{"index": k * per_clip + s.index, "frame_start": k * n + s.frame_start,
+                      "frame_stop": k * n + s.frame_stop, "clip": k} for k in range(len(subjects)) for s in spans]
+        return PlacePlan(jobs, [p for p, _ in subjects], sequences, [i for _ in subjects for i in range(n)],
+                         details={"n": n}, remux=False)
+
+    def manifest_extra(self, plan: PlacePlan, annotations: list[dict]) -> dict:
+        """``clips`` (file, frame offset, intent, direction, distance range) and ``intent``."""
+        n = plan.details["n"]
+        clips = []
+        for k, p in enumerate(plan.placements):
+            d = [a["distance_m"] for a in annotations if a["character_id"] == k]
+            clips.append({"file": f"composite_{k}.mp4", "frame_offset": k * n, "n_frames": n, "intent": p.intent,
+                          "character_id": k, "direction": "away" if k % 2 == 0 else "toward",
+                          "distance_range_m": [min(d), max(d)] if d else None})
+        return {"clips": clips, "intent": clips[0]["intent"] if len(clips) == 1 else None}
+
+    def track(self, run, dets_by_frame: dict, stride: int, cached: bool) -> Tracked:
+        """The paper's central-person greedy tracker per clip (pure numpy and deterministic:
+        redone on cached detections). Track id 1 on the central track, -1 elsewhere."""
+        out, track = dict(dets_by_frame), {}
+        size = (run.camera.width_px, run.camera.height_px)
+        for clip in run.clips:
+            fs = sorted(f for f in dets_by_frame if clip.frame_offset <= f < clip.frame_offset + clip.n_frames)
+            idx = central_track([dets_by_frame[f] for f in fs], size)
+            for f, j in zip(fs, idx):
+                track[f] = None if j is None else int(j)
+                tid = np.full(len(dets_by_frame[f]), -1)
+                if j is not None:
+                    tid[j] = 1
+                out[f] = dets_by_frame[f].with_track_ids(tid)
+        return Tracked(out, "central-greedy", track)
+
+    def rows(self, run, tracked: Tracked, frames: list[int], iou_min: float) -> Scored:
+        """One row per sequence of the central track, distances from geometry."""
+        dets, track = tracked.dets, tracked.track
+        dist = geometric_distances(run, dets, track)
+        subjects = subjects_by_sequence(run)
+        rows = resort_rows(track, dets, run.sequences, frames, dist, gt_distances(run, dets, track, frames),
+                           subjects=subjects)
+        per_char = {}
+        for s, a, b in run.sequences:
+            fs = [f for f in frames if a <= f < b]
+            per_char[(s, subjects[s][0])] = (fs, [track.get(f) if track.get(f) is not None else -1 for f in fs])
+        tracks = {"central_track": {str(f): track.get(f) for f in frames},
+                  "distance_m": {str(f): v for f, v in dist.items()}}
+        return Scored(rows, per_char, {}, tracks)
+
+
+register(Resort())
