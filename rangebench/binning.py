@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import numpy as np
 
-from rangebench.errors import RangebenchError
+from rangebench.errors import field_error
 
 # The paper's widened tail after the 10 m bins: 100-120, 120-150, 150-200, then open.
 TAIL_EDGES_M = (120.0, 150.0, 200.0)
@@ -31,10 +31,10 @@ def parse_bins(spec: str) -> np.ndarray:
         else:
             edges = [math.inf if v in ("inf", "+inf") else float(v) for v in text.split(",") if v]
     except ValueError:
-        raise RangebenchError(f"--bins: expected '10m' or comma-separated edges such as 0,25,50,100,200; got {spec!r}") from None
+        raise field_error("bins", f"expected '10m' or comma-separated edges such as 0,25,50,100,200; got {spec!r}") from None
     e = np.asarray(edges, float)
     if len(e) < 2 or not np.all(np.diff(e) > 0) or e[0] < 0 or np.isnan(e).any():
-        raise RangebenchError(f"--bins: edges must be at least two increasing non-negative numbers; got {spec!r}")
+        raise field_error("bins", f"edges must be at least two increasing non-negative numbers; got {spec!r}")
     return e
 
 

@@ -47,7 +47,9 @@ def main(argv: list[str] | None = None) -> None:
     try:
         app(args=argv)  # standalone: click prints usage errors itself (exit 2)
     except RangebenchError as e:
-        sys.stderr.write(f"error: {e}\n")
+        from rangebench.commands.flags import cli_message
+
+        sys.stderr.write(f"error: {cli_message(e)}\n")
         sys.exit(1)
 
 

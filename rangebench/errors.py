@@ -13,6 +13,21 @@ class RangebenchError(Exception):
     """
 
 
+class FieldError(RangebenchError):
+    """An option with a bad value: ``field`` is its name in the library (a config field or
+    parameter, e.g. ``resort_seconds``), ``problem`` what is wrong. The library speaks of
+    fields; the CLI names the flag that set it (``rangebench.commands.flags``)."""
+
+    def __init__(self, field: str, problem: str):
+        super().__init__(f"{field}: {problem}")
+        self.field, self.problem = field, problem
+
+
+def field_error(field: str, problem: str) -> FieldError:
+    """``FieldError``: ``<field>: <problem>``."""
+    return FieldError(field, problem)
+
+
 def file_error(path: str | Path, problem: str) -> RangebenchError:
     """``RangebenchError`` of the form ``<path>: <problem>``."""
     return RangebenchError(f"{path}: {problem}")

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from rangebench.errors import RangebenchError
+from rangebench.errors import RangebenchError, field_error
 
 THREADS_ENV = "RANGEBENCH_THREADS"
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -78,9 +78,9 @@ class Workers:
 
     def __post_init__(self):
         if int(self.processes) < 1:
-            raise RangebenchError(f"--workers must be >= 1, got {self.processes}")
+            raise field_error("processes", f"must be >= 1, got {self.processes}")
         if self.ray is not None and not str(self.ray).strip():
-            raise RangebenchError("--ray: expected 'auto' or a cluster address, got an empty string")
+            raise field_error("ray", "expected 'auto' or a cluster address, got an empty string")
         if self.threads is not None and int(self.threads) < 1:
             raise RangebenchError(f"threads per worker must be >= 1, got {self.threads}")
 
@@ -351,7 +351,7 @@ def _ray_init(workers: Workers):
     try:
         import ray
     except ImportError:
-        raise RangebenchError("--ray needs the Ray extra: pip install 'rangebench[ray]'") from None
+        raise field_error("ray", "needs the Ray extra: pip install 'rangebench[ray]'") from None
     if ray.is_initialized():
         return ray, False
     kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
@@ -362,7 +362,7 @@ def _ray_init(workers: Workers):
         else:
             ray.init(address=workers.ray, **kw)
     except Exception as e:  # connection errors come in many types
-        raise RangebenchError(f"--ray {workers.ray}: could not start or reach a Ray cluster ({_cause(e)})") from None
+        raise field_error("ray", f"{workers.ray}: could not start or reach a Ray cluster ({_cause(e)})") from None
     return ray, True
 
 

@@ -162,6 +162,6 @@ def test_seg_model_checks(rendered_clip, tmp_path):
         extract_cutout(d / "clip.mp4", tmp_path / "c", intent="go away", seg_model=tmp_path / "seg.pt", max_frames=2)
     with pytest.raises(RangebenchError, match="is a pose model, not a segmentation model"):
         extract_cutout(d / "clip.mp4", tmp_path / "c", intent="go away", seg_model=default_weights(), max_frames=2)
-    with pytest.raises(RangebenchError, match="--mask seg needs --seg-model"):
+    with pytest.raises(RangebenchError, match="mask: 'seg' needs seg_model"):
         extract_cutout(d / "clip.mp4", tmp_path / "c", intent="go away", method="seg")
     assert not (tmp_path / "c").exists()

@@ -146,7 +146,7 @@ def test_missing_or_wrong_model_is_one_clear_error(tmp_path):
     broken.write_bytes(b"not a torch file")
     with pytest.raises(RangebenchError, match="broken.pt: could not load"):
         load_detector(DetectorConfig(model=str(broken)))
-    with pytest.raises(RangebenchError, match="--backend"):
+    with pytest.raises(RangebenchError, match="backend: expected one of"):
         DetectorConfig(backend="tensorrt")
 
 

@@ -84,7 +84,7 @@ def test_parse_bins_10m_has_the_paper_tail():
     assert math.isinf(parse_bins("0,50,inf")[-1])
     assert [bin_label(0, 10), bin_label(200, math.inf)] == ["0-10", "200+"]
     for bad in ("abc", "10,5", "0", "-5,10", "0m"):
-        with pytest.raises(RangebenchError, match="--bins"):
+        with pytest.raises(RangebenchError, match="bins: "):
             parse_bins(bad)
 
 

@@ -181,9 +181,9 @@ def test_stride_note():
 def test_bad_options():
     from rangebench.errors import RangebenchError
 
-    with pytest.raises(RangebenchError, match="--stride"):
+    with pytest.raises(RangebenchError, match="stride: expected"):
         EvalOptions(run=Path("x"), stride=0)
     with pytest.raises(RangebenchError, match="run folder not found"):
         run_eval(EvalOptions(run=Path("/nonexistent/run"), rerun=False, progress=False))
-    with pytest.raises(RangebenchError, match="--bins"):
+    with pytest.raises(RangebenchError, match="bins: "):
         run_eval(EvalOptions(run=Path("/nonexistent/run"), bins="ten", rerun=False, progress=False))

@@ -265,7 +265,7 @@ def test_bad_options_and_no_allowed_ground(env):
     scene.allowed_ids = np.array([], np.int64)  # a scene whose allowed classes do not occur
     with pytest.raises(RangebenchError, match="no placement-allowed ground"):
         run_place(_cfg(env), env / "none", show_progress=False, scene=scene)
-    with pytest.raises(RangebenchError, match="--sequences: the clip holds 1 sequences"):
+    with pytest.raises(RangebenchError, match="sequences: the clip holds 1 sequences"):
         run_place(_cfg(env, sequences=3), env / "none", show_progress=False, scene=scene)
     assert not (env / "none").exists()
 

@@ -130,9 +130,9 @@ def test_killed_worker_unit_is_redone(tmp_path):
 
 
 def test_bad_worker_options():
-    with pytest.raises(RangebenchError, match="--workers must be >= 1, got 0"):
+    with pytest.raises(RangebenchError, match="processes: must be >= 1, got 0"):
         Workers(processes=0)
-    with pytest.raises(RangebenchError, match="--ray: expected 'auto' or a cluster address"):
+    with pytest.raises(RangebenchError, match="ray: expected 'auto' or a cluster address"):
         Workers(ray=" ")
 
 

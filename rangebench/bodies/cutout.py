@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from rangebench import progress as reporting
-from rangebench.errors import RangebenchError, file_error
+from rangebench.errors import RangebenchError, field_error, file_error
 from rangebench.types import COCO_SKELETON, INTENTS
 
 log = logging.getLogger(__name__)
@@ -331,13 +331,13 @@ def extract_cutout(video: str | Path, out: str | Path, *, intent: str, seg_model
     from rangebench.video import iter_frames, probe
 
     if intent not in INTENTS:
-        raise RangebenchError(f"--intent: unknown intent {intent!r}; expected one of: {', '.join(INTENTS)}")
+        raise field_error("intent", f"unknown intent {intent!r}; expected one of: {', '.join(INTENTS)}")
     if method not in MASK_METHODS:
-        raise RangebenchError(f"--mask: expected one of {', '.join(MASK_METHODS)}, got {method!r}")
+        raise field_error("mask", f"expected one of {', '.join(MASK_METHODS)}, got {method!r}")
     if method == "seg" and seg_model is None:
-        raise RangebenchError("--mask seg needs --seg-model PATH (an ultralytics segmentation model)")
+        raise field_error("mask", "'seg' needs seg_model, the path of an ultralytics segmentation model")
     if not 0.5 <= height_m <= 2.5:
-        raise RangebenchError(f"--height: expected a person's height in metres (0.5..2.5), got {height_m}")
+        raise field_error("height_m", f"expected a person's height in metres (0.5..2.5), got {height_m}")
     info = probe(video)
     n = info["n_frames"] if max_frames is None else min(info["n_frames"], max_frames)
     frames = []

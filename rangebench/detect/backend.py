@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from rangebench.env import cache_dir
-from rangebench.errors import RangebenchError
+from rangebench.errors import RangebenchError, field_error
 from rangebench.runio import file_sha256
 from rangebench.types import PoseDetections
 
@@ -64,17 +64,17 @@ class DetectorConfig:
 
     def __post_init__(self):
         if self.threads is not None and int(self.threads) < 1:
-            raise RangebenchError(f"--threads: expected >= 1, got {self.threads}")
+            raise field_error("threads", f"expected >= 1, got {self.threads}")
         if self.precision not in ("auto", "f32"):
             raise RangebenchError(f"precision: expected 'auto' or 'f32', got {self.precision!r}")
         if self.backend not in BACKENDS:
-            raise RangebenchError(f"--backend: expected one of {', '.join(BACKENDS)}, got {self.backend!r}")
+            raise field_error("backend", f"expected one of {', '.join(BACKENDS)}, got {self.backend!r}")
         if int(self.imgsz) < 32 or int(self.imgsz) % 32:
-            raise RangebenchError(f"--imgsz: expected a multiple of 32 (>= 32), got {self.imgsz}")
+            raise field_error("imgsz", f"expected a multiple of 32 (>= 32), got {self.imgsz}")
         if not 0 <= self.conf < 1 or not 0 < self.iou <= 1:
             raise RangebenchError(f"conf must be in [0, 1) and iou in (0, 1], got conf={self.conf}, iou={self.iou}")
         if int(self.batch) < 1:
-            raise RangebenchError(f"--batch: expected >= 1, got {self.batch}")
+            raise field_error("batch", f"expected >= 1, got {self.batch}")
         object.__setattr__(self, "imgsz", int(self.imgsz))
         object.__setattr__(self, "batch", int(self.batch))
 

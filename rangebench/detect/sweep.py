@@ -20,7 +20,7 @@ import numpy as np
 from rangebench import progress as reporting
 from rangebench.detect.backend import PoseDetector, PreparedBatch
 from rangebench.detect.tiling import TileConfig, merge_detections, tile_grid
-from rangebench.errors import RangebenchError, file_error
+from rangebench.errors import field_error, file_error
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
@@ -128,7 +128,7 @@ def sweep_video(detector: PoseDetector, video_path: str | Path, tile_cfg: TileCo
 
     tile_cfg = tile_cfg or TileConfig()
     if stride < 1:
-        raise RangebenchError(f"--stride: expected >= 1, got {stride}")
+        raise field_error("stride", f"expected >= 1, got {stride}")
     info = video.probe(video_path)
     n = info["n_frames"]
     if frames is None:

@@ -20,7 +20,7 @@ import numpy as np
 from rangebench import progress, protocols, runio
 from rangebench import runfolder as rf
 from rangebench.binning import parse_bins
-from rangebench.errors import RangebenchError
+from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import IOU_MATCH
 from rangebench.evaluate.metrics import FrameMatch, bin_table
@@ -54,7 +54,7 @@ class EvalOptions:
 
     def __post_init__(self):
         if int(self.stride) < 1:
-            raise RangebenchError(f"--stride: expected an integer >= 1, got {self.stride}")
+            raise field_error("stride", f"expected an integer >= 1, got {self.stride}")
         if self.protocol is not None:
             protocols.get(self.protocol)  # one clear error naming the known protocols
 

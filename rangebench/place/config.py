@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from rangebench.bodies import BODIES
-from rangebench.errors import RangebenchError
+from rangebench.errors import field_error
 
 
 def default_bin_edges() -> np.ndarray:
@@ -60,23 +60,23 @@ class PlaceConfig:
 
     def __post_init__(self):
         if self.characters < 1:
-            raise RangebenchError(f"--characters: expected at least 1, got {self.characters}")
+            raise field_error("characters", f"expected at least 1, got {self.characters}")
         if not 0 <= self.cutouts <= self.characters:
-            raise RangebenchError(f"--cutouts: expected 0..{self.characters} (at most --characters), got {self.cutouts}")
+            raise field_error("cutouts", f"expected 0..{self.characters} (at most characters), got {self.cutouts}")
         if self.sequences is not None and self.sequences < 1:
-            raise RangebenchError(f"--sequences: expected at least 1, got {self.sequences}")
+            raise field_error("sequences", f"expected at least 1, got {self.sequences}")
         if self.body not in BODIES:
-            raise RangebenchError(f"--body: expected one of {', '.join(BODIES)}, got {self.body!r}")
+            raise field_error("body", f"expected one of {', '.join(BODIES)}, got {self.body!r}")
         if self.sequence_length is not None and self.sequence_length < 2:
-            raise RangebenchError(f"--sequence-length: expected at least 2 frames, got {self.sequence_length}")
+            raise field_error("sequence_length", f"expected at least 2 frames, got {self.sequence_length}")
         if not 1 <= self.resort_intents <= 10:
-            raise RangebenchError(f"--intents: expected 1..10, got {self.resort_intents}")
+            raise field_error("resort_intents", f"expected 1..10, got {self.resort_intents}")
         if not self.resort_seconds > 0:
-            raise RangebenchError(f"--seconds: expected > 0, got {self.resort_seconds}")
+            raise field_error("resort_seconds", f"expected > 0, got {self.resort_seconds}")
         if self.size is not None:
             w, h = self.size
             if w < 64 or h < 64 or w % 2 or h % 2:
-                raise RangebenchError(f"--size: expected even width and height of at least 64 px, got {w}x{h}")
+                raise field_error("size", f"expected even width and height of at least 64 px, got {w}x{h}")
             object.__setattr__(self, "size", (int(w), int(h)))
 
     def to_dict(self) -> dict:

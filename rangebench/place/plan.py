@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rangebench import camera as geo
-from rangebench.errors import RangebenchError
+from rangebench.errors import RangebenchError, field_error
 from rangebench.place.config import bin_index, bin_labels
 from rangebench.types import INTENTS, Placement
 
@@ -42,7 +42,7 @@ def sequence_spans(n_frames: int, sequence_length: int, n_sequences: int | None 
         raise RangebenchError(f"the clip has {n_frames} frames, fewer than one sequence of {sequence_length}")
     n = available if n_sequences is None else n_sequences
     if n > available:
-        raise RangebenchError(f"--sequences: the clip holds {available} sequences of {sequence_length} frames, "
+        raise field_error("sequences", f"the clip holds {available} sequences of {sequence_length} frames, "
                               f"{n} were asked for")
     return [SequenceSpan(s, s * sequence_length, (s + 1) * sequence_length) for s in range(n)]
 

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from rangebench.errors import RangebenchError
+from rangebench.errors import field_error
 
 
 def scene_spec(scene) -> tuple:
@@ -22,7 +22,7 @@ def scene_spec(scene) -> tuple:
 
     cfg = getattr(scene, "config", None)
     if cfg is None:
-        raise RangebenchError("--workers/--ray: this scene was not opened from a scene config, so workers "
+        raise field_error("processes", "this scene was not opened from a scene config, so workers "
                               "cannot reopen it")
     if isinstance(scene, ProceduralFootage):
         return ("procedural", cfg, str(scene.folder))

@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from rangebench import camera as geo
-from rangebench.errors import RangebenchError
+from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.matching import iou_matrix
 from rangebench.evaluate.metrics import resort_rows
 from rangebench.evaluate.pipeline import Scored, Tracked
@@ -76,7 +76,7 @@ def plan_subjects(cfg, scene) -> tuple[int, int, list]:
     """``(frames per clip, sequences per clip, [(Placement, path (n, 3))])`` from the seed."""
     n = int(round(cfg.resort_seconds * scene.fps))
     if n > scene.n_frames:
-        raise RangebenchError(f"--seconds: the scene's clip has {scene.n_frames} frames ({scene.n_frames / scene.fps:g} s), "
+        raise field_error("resort_seconds", f"the scene's clip has {scene.n_frames} frames ({scene.n_frames / scene.fps:g} s), "
                               f"{n} were asked for")
     L = cfg.sequence_length or scene.sequence_length
     per_clip = -(-n // L)

@@ -28,7 +28,7 @@ from rangebench import camera as geo
 from rangebench import progress
 from rangebench import runfolder as rf
 from rangebench.binning import assign_bins, bin_label, parse_bins
-from rangebench.errors import RangebenchError
+from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.matching import IOU_MATCH, match_frame, visible_keypoints
 from rangebench.telemetry.log import GAP_S, SNAP_S, interpolate
 from rangebench.telemetry.live import LOST_AFTER_S, STALE_AFTER_S, LiveFeed, open_source
@@ -364,12 +364,12 @@ def _open_rerun(cfg: ReplayConfig, run: _Run):
 
     if cfg.rerun == "save":
         if cfg.rerun_path is None:
-            raise RangebenchError("--rerun save needs a PATH (e.g. --rerun save replay.rrd)")
+            raise field_error("rerun", "'save' needs a path (e.g. replay.rrd)")
         rec = open_recording(cfg.rerun_path, name=f"replay {run.path.name}")
     elif cfg.rerun == "spawn":
         rec = open_recording(None, spawn=True, name=f"replay {run.path.name}")
     else:
-        raise RangebenchError(f"--rerun: expected 'spawn' or 'save PATH', got {cfg.rerun!r}")
+        raise field_error("rerun", f"expected 'spawn' or 'save PATH', got {cfg.rerun!r}")
     rec.log_camera_model(run.cam)
     for c in run.clips:
         try:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rangebench.errors import RangebenchError, file_error
+from rangebench.errors import RangebenchError, field_error, file_error
 from rangebench.telemetry import mavlink as mv
 
 log = logging.getLogger(__name__)
@@ -253,7 +253,7 @@ class TlogSource:
 
     def __init__(self, path: str | Path, *, speed: float = 1.0):
         if not speed > 0:
-            raise RangebenchError(f"--speed: expected > 0, got {speed}")
+            raise field_error("speed", f"expected > 0, got {speed}")
         path = Path(path)
         self.device = str(path)
         if not path.is_file():
@@ -328,7 +328,7 @@ def send_tlog(path: str | Path, to: str = "udpout:127.0.0.1:14550", *, speed: fl
     from pymavlink import mavutil
 
     if not speed > 0:
-        raise RangebenchError(f"--speed: expected > 0, got {speed}")
+        raise field_error("speed", f"expected > 0, got {speed}")
     path = Path(path)
     if not path.is_file():
         raise file_error(path, "no such telemetry file")
