@@ -345,7 +345,7 @@ def _intent(opts: EvalOptions, scored: Scored, dets_by_frame) -> str:
     """Fill the rows' intent predictions when a classifier is available; returns the note."""
     clf, seq_intent, note = _load_intent(opts)
     if clf is not None:
-        _apply_intent(scored.rows, clf, seq_intent, scored.per_char, dets_by_frame)
+        _apply_intent(scored.rows, clf, seq_intent, scored.per_char, dets_by_frame, opts.progress)
     return note
 
 
