@@ -31,7 +31,8 @@ def parse_bins(spec: str) -> np.ndarray:
         else:
             edges = [math.inf if v in ("inf", "+inf") else float(v) for v in text.split(",") if v]
     except ValueError:
-        raise field_error("bins", f"expected '10m' or comma-separated edges such as 0,25,50,100,200; got {spec!r}") from None
+        raise field_error("bins", f"expected '10m' or comma-separated edges such as 0,25,50,100,200; "
+                                  f"got {spec!r}") from None
     e = np.asarray(edges, float)
     if len(e) < 2 or not np.all(np.diff(e) > 0) or e[0] < 0 or np.isnan(e).any():
         raise field_error("bins", f"edges must be at least two increasing non-negative numbers; got {spec!r}")

@@ -128,13 +128,9 @@ def _cycles(nodes, edges_of) -> list[list[str]]:
             elif w in on:
                 low[v] = min(low[v], index[w])
         if low[v] == index[v]:
-            comp = []
-            while True:
-                w = stack.pop()
-                on.discard(w)
-                comp.append(w)
-                if w == v:
-                    break
+            comp = stack[stack.index(v):]
+            del stack[stack.index(v):]
+            on.difference_update(comp)
             if len(comp) > 1:
                 out.append(sorted(comp))
 

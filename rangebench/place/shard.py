@@ -74,7 +74,8 @@ def place_jobs(scene, cfg, cutouts: list[dict], todo: list, seg: Path, workers,
     from rangebench.schedule import Unit, run_units
 
     spec = scene_spec(scene)
-    units = [Unit(f"{job.kind} {job.index}", place_job_unit, (spec, cfg, cutouts, job, str(seg)), job.n_frames) for job in todo]
+    units = [Unit(f"{job.kind} {job.index}", place_job_unit, (spec, cfg, cutouts, job, str(seg)), job.n_frames)
+             for job in todo]
     stage: dict[str, float] = {}
     cpu = [0.0]
 

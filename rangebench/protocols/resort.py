@@ -76,8 +76,8 @@ def plan_subjects(cfg, scene) -> tuple[int, int, list]:
     """``(frames per clip, sequences per clip, [(Placement, path (n, 3))])`` from the seed."""
     n = int(round(cfg.resort_seconds * scene.fps))
     if n > scene.n_frames:
-        raise field_error("resort_seconds", f"the scene's clip has {scene.n_frames} frames ({scene.n_frames / scene.fps:g} s), "
-                              f"{n} were asked for")
+        raise field_error("resort_seconds", f"the scene's clip has {scene.n_frames} frames "
+                                            f"({scene.n_frames / scene.fps:g} s), {n} were asked for")
     L = cfg.sequence_length or scene.sequence_length
     per_clip = -(-n // L)
     rng = np.random.default_rng([cfg.seed, 0x5245534F])  # "RESO"

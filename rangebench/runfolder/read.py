@@ -68,7 +68,7 @@ def read_json(path: Path, what: str):
 
 def _load_gt(path: Path) -> GroundTruthSet:
     doc = read_json(path, "ground truth")
-    if not isinstance(doc, dict) or not isinstance(doc.get("annotations"), list) or not isinstance(doc.get("images"), list):
+    if not (isinstance(doc, dict) and isinstance(doc.get("annotations"), list) and isinstance(doc.get("images"), list)):
         raise file_error(path, "expected a COCO document with 'images' and 'annotations' lists")
     for i, a in enumerate(doc["annotations"]):
         for k in ("id", "image_id", "bbox", "keypoints"):
