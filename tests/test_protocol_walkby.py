@@ -19,7 +19,7 @@ from rangebench import protocols
 from rangebench.errors import RangebenchError
 from rangebench.evaluate.metrics import match_frames, park_rows
 from rangebench.evaluate.pipeline import Scored, Tracked
-from rangebench.protocols.park import Park
+from rangebench.protocols.park import Park, matched_by_character
 
 sys.path.insert(0, str(Path(__file__).parent))
 from evalscene import build_run  # noqa: E402
@@ -43,14 +43,7 @@ class WalkBy(protocols.Protocol):
         rows = park_rows(run.gt, tracked.dets, matches)
         for r in rows:
             r["distance_m"], r["source"] = r["ground_range_m"], "passer-by"
-        per_char = {}
-        for f, m in matches.items():
-            for ai, d in zip(m.ann_idx, m.det_idx):
-                a = run.gt.annotations[ai]
-                fs, idx = per_char.setdefault((int(a["sequence"]), int(a["character_id"])), ([], []))
-                fs.append(f)
-                idx.append(int(d))
-        return Scored(rows, per_char, matches, {})
+        return Scored(rows, matched_by_character(run.gt, matches, frames), matches, {})
 
 
 @pytest.fixture

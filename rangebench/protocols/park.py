@@ -29,6 +29,20 @@ def plan_placements(scene, cfg, spans: list[SequenceSpan], cutouts: list[dict]) 
     return [plan_sequence(scene, s, cfg.characters, cfg.cutouts, cutouts, dealer, state, rng, edges) for s in spans]
 
 
+def matched_by_character(gt, matches: dict, frames: list[int]) -> dict[tuple[int, int], tuple[list[int], list]]:
+    """``(sequence, character_id)`` -> (frames where it is visible, its matched detection
+    index in each, -1 none), the input of the intent classifier."""
+    out: dict[tuple[int, int], tuple[list[int], list]] = {}
+    for f in frames:
+        m = matches[f]
+        for ai, d in zip(m.ann_idx, m.det_idx):
+            a = gt.annotations[ai]
+            fs, idx = out.setdefault((int(a.get("sequence", 0)), int(a.get("character_id", 0))), ([], []))
+            fs.append(f)
+            idx.append(int(d))
+    return out
+
+
 class Park(Protocol):
     name = "park"
     default = True
@@ -68,14 +82,7 @@ class Park(Protocol):
         self.check_run(run)
         dets = tracked.dets
         matches = match_frames(run.gt, dets, frames, iou_min)
-        per_char: dict[tuple[int, int], tuple[list[int], list]] = {}
-        for f in frames:
-            m = matches[f]
-            for ai, d in zip(m.ann_idx, m.det_idx):
-                a = run.gt.annotations[ai]
-                fs, idx = per_char.setdefault((int(a.get("sequence", 0)), int(a.get("character_id", 0))), ([], []))
-                fs.append(f)
-                idx.append(int(d))
+        per_char = matched_by_character(run.gt, matches, frames)
         tracks = {"frames": {str(f): {str(int(tid)): i for i, tid in enumerate(dets[f].track_id) if tid >= 0}
                              for f in frames}}
         return Scored(park_rows(run.gt, dets, matches), per_char, matches, tracks)
