@@ -25,13 +25,13 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
 
-    from rangebench import camera as geo
+    from rangebench import camera
     from rangebench.bodies import generate_motion, get_body
     from rangebench.bodies.rendering import render_character
     from rangebench.render import Light, Renderer
 
-    cam = geo.intrinsics(3840, 2160, hfov_deg=70)
-    pose = geo.camera_pose([0.0, 0.0, 8.0], pitch_rad=np.radians(-15))
+    cam = camera.intrinsics(3840, 2160, hfov_deg=70)
+    pose = camera.camera_pose([0.0, 0.0, 8.0], pitch_rad=np.radians(-15))
     motion = generate_motion("dancing", 0, n_frames=max(args.frames, 2))
     bodies = {"anny default (auto LOD)": ("anny", {}), "anny high (8k tris)": ("anny", {"auto_lod": False}),
               "anny low (2.5k tris)": ("anny", {"lod": "low"}),
@@ -49,7 +49,7 @@ def main() -> None:
                 for _ in range(50):
                     mid = 0.5 * (lo + hi)
                     g = np.array([0.0, mid, 0.0])
-                    h = geo.person_height_px(cam, pose, g[None], 1.75)[0]
+                    h = camera.person_height_px(cam, pose, g[None], 1.75)[0]
                     lo, hi = (mid, hi) if h > px else (lo, mid)
                 anchor = np.array([0.0, lo, 0.0])
                 pose_ms, render_ms, cpu_ms, heights = [], [], [], []
@@ -68,7 +68,7 @@ def main() -> None:
                     ys = np.flatnonzero(res.rgba[..., 3].any(1))
                     heights.append(ys[-1] - ys[0] + 1)
                 row = {"body": label, "target_px": px, "measured_px": float(np.median(heights)),
-                       "distance_m": float(geo.slant_range_m(pose, anchor[None])[0]),
+                       "distance_m": float(camera.slant_range_m(pose, anchor[None])[0]),
                        "pose_ms": float(np.median(pose_ms)), "render_ms": float(np.median(render_ms)),
                        "total_ms": float(np.median(np.add(pose_ms, render_ms))), "cpu_ms": float(np.median(cpu_ms)),
                        "setup_ms": setup_ms,

@@ -34,7 +34,6 @@ sys.path.insert(0, str(ROOT))
 
 import rangebench  # noqa: E402,F401  (offline ultralytics settings)
 from rangebench.detect import DetectorConfig, TileConfig, load_detector, sweep_video, tile_grid  # noqa: E402
-from rangebench.detect.sweep import prepare_frame  # noqa: E402
 from rangebench.env import cache_dir  # noqa: E402
 from rangebench.types import PoseDetections  # noqa: E402
 

@@ -16,8 +16,8 @@ line; a crash is any other exception, a hang a case that takes longer than
 from __future__ import annotations
 
 import argparse
-import logging
 import json
+import logging
 import signal
 import sys
 import time

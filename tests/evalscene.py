@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rangebench.camera import camera_pose, intrinsics, pixel_to_ground, project, slant_range_m
+from rangebench.camera import camera_pose, intrinsics, project, slant_range_m
 from rangebench.types import COCO_KEYPOINTS, COCO_SKELETON
 
 W, H, FPS = 640, 384, 30.0

@@ -4,7 +4,7 @@ silhouette, visibility flags, posed geometry."""
 import numpy as np
 import pytest
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.bodies import coco_keypoints_3d, generate_motion, get_body
 from rangebench.bodies.motions import _Pose
 from rangebench.bodies.rendering import character_to_world, depth_range, render_character
@@ -25,8 +25,8 @@ def renderer():
 @pytest.fixture(scope="module")
 def drone():
     """A 960x540 camera 12 m up, 40 deg down, looking north at a person ~30 m away."""
-    cam = geo.intrinsics(960, 540, hfov_deg=60)
-    pose = geo.camera_pose([0.0, -28.0, 12.0], pitch_rad=np.radians(-22))
+    cam = camera.intrinsics(960, 540, hfov_deg=60)
+    pose = camera.camera_pose([0.0, -28.0, 12.0], pitch_rad=np.radians(-22))
     return cam, pose
 
 
@@ -48,9 +48,9 @@ def test_anny_auto_lod(renderer):
     ps = get_body("anny").pose(generate_motion("dancing", 1), height_m=1.75)
     assert ps.coarse is not None and len(ps.coarse.faces) < len(ps.faces) / 2
     assert np.array_equal(ps.coarse.keypoints_3d(10), ps.keypoints_3d(10))
-    pose = geo.camera_pose([0.0, -30.0, 10.0], pitch_rad=np.radians(-18))
+    pose = camera.camera_pose([0.0, -30.0, 10.0], pitch_rad=np.radians(-18))
     for hfov, want in ((50.0, "coarse"), (12.0, "fine")):
-        cam = geo.intrinsics(960, 540, hfov_deg=hfov)
+        cam = camera.intrinsics(960, 540, hfov_deg=hfov)
         crop = render_character(renderer, ps, 10, [0, 0, 0], 1.0, cam, pose, Light())[0]
         x0, y0, w, h = crop.viewport
         a = crop.rgba[..., 3] > 0
@@ -83,7 +83,7 @@ def test_posed_geometry(posed):
 @pytest.mark.parametrize("hfov_deg", [60.0, 25.0])  # the person ~55 px and ~140 px tall
 def test_crop_render_matches_full_render(posed, renderer, drone, hfov_deg):
     _, pose = drone
-    cam = geo.intrinsics(960, 540, hfov_deg=hfov_deg)
+    cam = camera.intrinsics(960, 540, hfov_deg=hfov_deg)
     for t in (10, 40, 100):
         out = render_character(renderer, posed, t, [1.0, 2.0, 0.0], 2.5, cam, pose, Light())
         assert out is not None
@@ -91,7 +91,7 @@ def test_crop_render_matches_full_render(posed, renderer, drone, hfov_deg):
         x0, y0, w, h = crop.viewport
         assert 25 < h < 200 and w < 200  # a small viewport, not the frame
         vw = character_to_world(posed.vertices(t), [1.0, 2.0, 0.0], 2.5)
-        near, far = depth_range(geo.project(cam, pose, vw).depth_m)  # the clip planes render_character used
+        near, far = depth_range(camera.project(cam, pose, vw).depth_m)  # the clip planes render_character used
         full = renderer.render([], cam, pose, light=Light(), znear_m=near, zfar_m=far,
                                prepared=[mesh_from_arrays(vw, posed.faces, posed.vertex_colors)])
         ref = full.rgba[y0:y0 + h, x0:x0 + w]
@@ -130,8 +130,8 @@ def test_visibility_flags_known_occlusion(renderer):
     P.arm("R", np.array([[-0.10, -0.40, -0.18]]), pole=(0.6, -0.3, -0.6))  # hand behind the back
     P.relaxed_arm("L", np.random.default_rng(0), amp=0.0)
     still = _still(matrix_to_rotvec(P.L)[0, 1:])
-    cam = geo.intrinsics(480, 480, hfov_deg=30)
-    pose = geo.camera_pose([0.0, -6.0, 1.2], pitch_rad=0.0)  # looking north
+    cam = camera.intrinsics(480, 480, hfov_deg=30)
+    pose = camera.camera_pose([0.0, -6.0, 1.2], pitch_rad=0.0)  # looking north
     for body in ("mannequin", "anny"):
         ps = get_body(body).pose(still, height_m=1.75)
         # yaw pi: the character faces south, towards the camera
@@ -154,7 +154,7 @@ def test_outside_image(renderer, drone):
     assert render_character(renderer, ps, 0, [0.0, -40.0, 0.0], 0.0, cam, pose) is None  # behind the camera
     assert render_character(renderer, ps, 0, [200.0, 0.0, 0.0], 0.0, cam, pose) is None  # far to the side
     # straddling the left image edge: keypoints beyond it are flagged 0, the viewport is clipped
-    u_edge = geo.pixel_to_ground(cam, pose, [[0.0, 400.0]]).point_m[0]
+    u_edge = camera.pixel_to_ground(cam, pose, [[0.0, 400.0]]).point_m[0]
     crop, kp, vis, _ = render_character(renderer, ps, 0, u_edge, 0.0, cam, pose)
     assert crop.viewport[0] == 0
     assert ((kp[:, 0] < 0) == (vis == 0)).all() and (vis == 0).any() and (vis > 0).any()

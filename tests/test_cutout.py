@@ -89,7 +89,7 @@ def test_loader_errors(tmp_path):
 def rendered_clip(tmp_path_factory):
     """A 24-frame 256x256 clip of a mannequin waving over a static backdrop, with the
     true alpha of every frame and the clean plate."""
-    from rangebench import camera as geo
+    from rangebench import camera
     from rangebench.bodies import generate_motion, get_body
     from rangebench.bodies.preview import background
     from rangebench.bodies.rendering import render_character
@@ -99,8 +99,8 @@ def rendered_clip(tmp_path_factory):
     d = tmp_path_factory.mktemp("clip")
     m = generate_motion("happy to see you", 4, n_frames=24)
     ps = get_body("mannequin").pose(m, height_m=1.75, palette_seed=3)
-    cam = geo.intrinsics(256, 256, hfov_deg=45)
-    pose = geo.camera_pose([0.0, -3.6, 1.4], pitch_rad=np.radians(-7))
+    cam = camera.intrinsics(256, 256, hfov_deg=45)
+    pose = camera.camera_pose([0.0, -3.6, 1.4], pitch_rad=np.radians(-7))
     bg = background(256, 256, 5, horizon=0.45, path=False)
     cv2.imwrite(str(d / "plate.png"), bg[..., ::-1])
     alphas = []

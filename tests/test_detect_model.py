@@ -6,8 +6,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rangebench.detect import (DetectorConfig, TileConfig, from_coco_results, load_detector, sweep_frame,
-                               sweep_video, tile_grid, to_coco_results)
+from rangebench.detect import (
+    DetectorConfig,
+    TileConfig,
+    from_coco_results,
+    load_detector,
+    sweep_frame,
+    sweep_video,
+    tile_grid,
+    to_coco_results,
+)
 from rangebench.errors import RangebenchError
 
 BUS = Path(__import__("ultralytics").__file__).parent / "assets" / "bus.jpg"  # a real photo shipped with ultralytics

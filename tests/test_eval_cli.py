@@ -3,13 +3,11 @@ a rendered person in an H.264 clip, literal ground truth, the real COCO yolo11n-
 
 import csv
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
 import pytest
-
 from conftest import run_cli
 
 sys.path.insert(0, str(Path(__file__).parent))

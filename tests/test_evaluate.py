@@ -5,13 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from rangebench.errors import RangebenchError
 from rangebench.binning import assign_bins, bin_label, bootstrap_means, first_crossing, interval, parse_bins
+from rangebench.errors import RangebenchError
 from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import iou_matrix, match_frame, oks, visible_keypoints
 from rangebench.evaluate.metrics import GroundTruthSet, bin_table, match_frames, park_rows, resort_rows
 from rangebench.types import PoseDetections
-
 
 # ----------------------------------------------------------------------------- IoU + matching
 

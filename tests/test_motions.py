@@ -10,7 +10,8 @@ from rangebench.bodies.keypoints import joints_3d
 from rangebench.bodies.motions import mirror_motion
 from rangebench.bodies.skeleton import J, forward_kinematics, skeleton
 from rangebench.errors import RangebenchError
-from rangebench.types import INTENTS as TYPES_INTENTS, Motion
+from rangebench.types import INTENTS as TYPES_INTENTS
+from rangebench.types import Motion
 
 
 @pytest.fixture(scope="module")

@@ -125,7 +125,7 @@ def test_gt_box_is_box_of_composited_alpha(tiny_run):
 
 
 def test_foot_ray_hits_ground_at_distance(tiny_run):
-    from rangebench import camera as geo
+    from rangebench import camera
     from rangebench.types import CameraModel, CameraPose
 
     f = tiny_run["folder"]
@@ -134,7 +134,7 @@ def test_foot_ray_hits_ground_at_distance(tiny_run):
     for a in _gt(f)["annotations"]:
         i = a["image_id"]
         pose = CameraPose(poses["R_world_from_cam"][i], poses["position_m"][i])
-        hit = geo.pixel_to_ground(cam, pose, [a["foot_px"]])
+        hit = camera.pixel_to_ground(cam, pose, [a["foot_px"]])
         assert hit.hit[0]
         assert hit.slant_range_m[0] == pytest.approx(a["distance_m"], rel=1e-3)
         assert hit.ground_range_m[0] == pytest.approx(a["ground_range_m"], rel=1e-3)
@@ -201,7 +201,7 @@ def test_resume_after_kill_gives_same_output(env):
 
 def test_canopy_occlusion_lowers_visible_box(env):
     """The same rendered avatar with and without a canopy in front of its upper body."""
-    from rangebench import camera as geo
+    from rangebench import camera
     from rangebench.bodies import generate_motion, get_body
     from rangebench.place.blend import FootageLook
     from rangebench.place.characters import AvatarCharacter
@@ -209,8 +209,8 @@ def test_canopy_occlusion_lowers_visible_box(env):
     from rangebench.render import Light, Renderer
     from rangebench.types import Placement
 
-    cam = geo.intrinsics(320, 240, hfov_deg=60)
-    pose = geo.camera_pose([0, 0, 5], pitch_rad=np.radians(-20))
+    cam = camera.intrinsics(320, 240, hfov_deg=60)
+    pose = camera.camera_pose([0, 0, 5], pitch_rad=np.radians(-20))
     posed = get_body("mannequin").pose(generate_motion("dancing", 0, n_frames=4), height_m=1.75)
     p = Placement(0, "avatar", "m", "dancing", (0.0, 12.0, 0.0), np.pi, 0, 0, 4)
     with Renderer() as r:

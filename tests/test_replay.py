@@ -15,17 +15,27 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.errors import RangebenchError
+from rangebench.replay import ReplayConfig, detection_distances, replay
 from rangebench.runio import write_json_atomic
 from rangebench.telemetry import poses_for_frames, quantize_sample, read_tlog, write_tlog
-from rangebench.telemetry.live import (LOST, RECEIVING, STALE, WAITING, FaultPlan, LinkState, LinkStats, SeqTracker,
-                                       normalize_device, send_tlog)
-from rangebench.replay import ReplayConfig, detection_distances, replay
+from rangebench.telemetry.live import (
+    LOST,
+    RECEIVING,
+    STALE,
+    WAITING,
+    FaultPlan,
+    LinkState,
+    LinkStats,
+    SeqTracker,
+    normalize_device,
+    send_tlog,
+)
 from rangebench.types import TelemetrySample
 from tests.conftest import ROOT, run_cli
 
-REF = geo.GeoReference(47.3769, 8.5417)
+REF = camera.GeoReference(47.3769, 8.5417)
 W, H = 640, 360
 FPS = 12.0  # frames fall between the 30 Hz telemetry samples
 # Characters standing on the ground north of the take-off point (ENU metres).
@@ -67,11 +77,11 @@ def _flight(duration_s: float, dt: float = 1 / 30) -> list[TelemetrySample]:
     out = []
     for i in range(int(round(duration_s / dt)) + 1):
         t = i * dt
-        R = geo.camera_R_from_angles(0.0, math.radians(-40.0 + 0.5 * t), math.radians(2.0 * t))
-        lat, lon, _ = geo.enu_to_geodetic([0.4 * t, 1.0 * t, 0.0], REF.lat_deg, REF.lon_deg)
+        R = camera.camera_R_from_angles(0.0, math.radians(-40.0 + 0.5 * t), math.radians(2.0 * t))
+        lat, lon, _ = camera.enu_to_geodetic([0.4 * t, 1.0 * t, 0.0], REF.lat_deg, REF.lon_deg)
         out.append(quantize_sample(TelemetrySample(
             t_s=t, lat_deg=float(lat), lon_deg=float(lon), rel_alt_m=30.0 + 0.2 * t, yaw_rad=math.radians(2.0 * t),
-            gimbal_q_wxyz=tuple(geo.gimbal_quaternion_from_camera_R(R)))))
+            gimbal_q_wxyz=tuple(camera.gimbal_quaternion_from_camera_R(R)))))
     return out
 
 
@@ -81,7 +91,7 @@ def make_run(folder: Path, tlog: Path, n_frames: int) -> Path:
     from rangebench.video import VideoWriter
 
     folder.mkdir(parents=True, exist_ok=True)
-    cam = geo.intrinsics(W, H, hfov_deg=72)
+    cam = camera.intrinsics(W, H, hfov_deg=72)
     log = read_tlog(tlog)
     poses = poses_for_frames(log, n_frames, FPS, REF)
     t_s = np.arange(n_frames) / FPS
@@ -97,17 +107,17 @@ def make_run(folder: Path, tlog: Path, n_frames: int) -> Path:
         images.append({"id": i, "file_name": f"composite.mp4#{i}", "width": W, "height": H, "frame": i, "sequence": 0})
         for cid, (x, y) in CHARACTERS.items():
             foot = np.array([x, y, 0.0])
-            pr = geo.project(cam, pose, foot[None])
+            pr = camera.project(cam, pose, foot[None])
             if not pr.visible[0]:
                 continue
             u, v = pr.uv_px[0]
-            h = float(geo.person_height_px(cam, pose, foot[None])[0])
+            h = float(camera.person_height_px(cam, pose, foot[None])[0])
             box = [u - 0.2 * h, v - h, 0.4 * h, h]
             kp = [0.0] * 51
             anns.append({"id": len(anns) + 1, "image_id": i, "category_id": 1, "bbox": box, "area": box[2] * box[3],
                          "iscrowd": 0, "keypoints": kp, "num_keypoints": 0, "character_id": cid, "sequence": 0,
                          "source": "avatar", "intent": "come to me",
-                         "distance_m": float(geo.slant_range_m(pose, foot[None])[0]), "foot_px": [u, v]})
+                         "distance_m": float(camera.slant_range_m(pose, foot[None])[0]), "foot_px": [u, v]})
             if cid in DETECTED:
                 k = np.zeros((17, 3))
                 k[15] = k[16] = (u, v, 0.9)  # both ankles on the foot point
@@ -129,7 +139,7 @@ def offline_track_distances(run: Path, tlog: Path, n_frames: int) -> list[dict]:
     """Per frame {track_id: distance} from the tlog read offline (the reference)."""
     from rangebench.detect import from_coco_results
 
-    cam = geo.intrinsics(W, H, hfov_deg=72)
+    cam = camera.intrinsics(W, H, hfov_deg=72)
     poses = poses_for_frames(read_tlog(tlog), n_frames, FPS, REF)
     dets = from_coco_results(json.loads((run / "detections.json").read_text()))
     out = []

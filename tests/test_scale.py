@@ -154,9 +154,8 @@ def scene_env(tmp_path_factory):
 
 
 def _sharded_render(scene_env, name, workers, kill_unit=None):
-    from rangebench.scenes import open_scene
+    from rangebench.scenes import load_scene_config, open_scene
     from rangebench.scenes.catalog import scene_folder
-    from rangebench.scenes import load_scene_config
 
     root = scene_env["root"] / name
     cfg = load_scene_config(scene_env["cfg"])

@@ -342,20 +342,20 @@ def test_cli_list_and_errors(tmp_path):
 def test_shipped_scene_flights_cover_the_distance_bins():
     """Park: over the clip the frame's allowed ground spans < 20 m to > 200 m slant range;
     resort: 5-65 m is inside the frame. Checked on the configured flights (no render)."""
-    from rangebench import camera as geo
+    from rangebench import camera
     from rangebench.scenes import load_scene_config
     from rangebench.scenes.procedural import flight_samples
 
     for name, lo, hi in (("park", 20.0, 200.0), ("resort", 5.0, 65.0)):
         cfg = load_scene_config(name)
         cam = cfg.camera.model().scaled(384, 216)
-        ref = geo.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg)
+        ref = camera.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg)
         n = cfg.n_frames
         samples = flight_samples(cfg, n, ref)[:: 15]
         near, far = np.inf, 0.0
         for s in samples:
-            pose = geo.pose_from_telemetry(s, ref)
-            hit = geo.pixel_to_ground(cam, pose, [[192, 215.5], [192, 0.5], [192, 20]])
+            pose = camera.pose_from_telemetry(s, ref)
+            hit = camera.pixel_to_ground(cam, pose, [[192, 215.5], [192, 0.5], [192, 20]])
             near = min(near, np.nanmin(hit.slant_range_m))
             far = max(far, np.nanmax(np.where(hit.hit, hit.slant_range_m, np.inf)))
         assert near < lo and far > hi, (name, near, far)
@@ -368,16 +368,16 @@ def test_user_footage_with_dji_srt_and_classical_segmenter(tmp_path, tiny, scene
     """The rendered clip with a DJI-style SRT (position + gimbal angles per frame)
     instead of the tlog: the poses agree with the render poses; the classical segmenter
     gives labels at the clip's size; `scenes info` checks the scene from the CLI."""
-    from rangebench import camera as geo
+    from rangebench import camera
     from rangebench.scenes import load_scene_config, open_scene
     from rangebench.scenes.procedural import flight_samples
 
     cfg = load_scene_config(tiny["cfg"])
-    ref = geo.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg)
+    ref = camera.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg)
     blocks = []
     for i, s in enumerate(flight_samples(cfg, 10, ref)):
-        R = geo.quat_to_R(s.gimbal_q_wxyz)
-        roll, pitch, yaw = (np.degrees(a) for a in geo.R_to_euler(R))
+        R = camera.quat_to_R(s.gimbal_q_wxyz)
+        roll, pitch, yaw = (np.degrees(a) for a in camera.R_to_euler(R))
         t0, t1 = i / 30, (i + 1) / 30
 
         def ts(t):

@@ -6,15 +6,22 @@ import math
 import numpy as np
 import pytest
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.errors import RangebenchError
-from rangebench.telemetry import (encode_tlog, load_telemetry, parse_srt, poses_for_frames, quantize_sample,
-                                  read_tlog, write_tlog)
+from rangebench.telemetry import (
+    encode_tlog,
+    load_telemetry,
+    parse_srt,
+    poses_for_frames,
+    quantize_sample,
+    read_tlog,
+    write_tlog,
+)
 from rangebench.telemetry import mavlink as mv
 from rangebench.types import TelemetrySample
 from tests.conftest import run_cli
 
-REF = geo.GeoReference(47.3769, 8.5417)
+REF = camera.GeoReference(47.3769, 8.5417)
 
 
 def _flight(n=40, dt=0.1, earth=True, terrain=None, seed=0):
@@ -23,11 +30,11 @@ def _flight(n=40, dt=0.1, earth=True, terrain=None, seed=0):
     out = []
     for i in range(n):
         yaw = 0.3 + 0.01 * i
-        R = geo.camera_R_from_angles(0.0, math.radians(-45 + 0.1 * i), yaw if earth else 0.05)
+        R = camera.camera_R_from_angles(0.0, math.radians(-45 + 0.1 * i), yaw if earth else 0.05)
         out.append(TelemetrySample(
             t_s=i * dt, lat_deg=REF.lat_deg + 2e-6 * i, lon_deg=REF.lon_deg + 3e-6 * i,
             rel_alt_m=40.0 + 0.05 * i, roll_rad=float(rng.normal(0, 0.02)), pitch_rad=float(rng.normal(0, 0.02)),
-            yaw_rad=yaw, gimbal_q_wxyz=tuple(geo.gimbal_quaternion_from_camera_R(R)),
+            yaw_rad=yaw, gimbal_q_wxyz=tuple(camera.gimbal_quaternion_from_camera_R(R)),
             gimbal_yaw_in_earth_frame=earth, terrain_alt_m=terrain))
     return out
 
@@ -67,25 +74,25 @@ def test_roundtrip_many_and_reprojection_4k(tmp_path):
     flight = [quantize_sample(s) for s in _flight(n=31, dt=1 / 30)]
     log = read_tlog(write_tlog(tmp_path / "f.tlog", flight))
     assert log.samples == flight
-    cam = geo.intrinsics(3840, 2160, hfov_deg=72)
+    cam = camera.intrinsics(3840, 2160, hfov_deg=72)
     poses = poses_for_frames(log, 31, 30.0, REF)
-    truth = [geo.pose_from_telemetry(s, REF) for s in flight]
+    truth = [camera.pose_from_telemetry(s, REF) for s in flight]
     for p, t in zip(poses, truth):
-        g = geo.pixel_to_ground(cam, t, [[1920, 1500], [100, 2100]]).point_m
-        uv = geo.project(cam, p, g).uv_px
+        g = camera.pixel_to_ground(cam, t, [[1920, 1500], [100, 2100]]).point_m
+        uv = camera.project(cam, p, g).uv_px
         assert np.abs(uv - [[1920, 1500], [100, 2100]]).max() < 1e-6
 
 
 def test_sync_interpolation_and_coverage(tmp_path):
     a = TelemetrySample(t_s=0.0, lat_deg=47.0, lon_deg=8.0, rel_alt_m=40.0, yaw_rad=0.0,
-                        gimbal_q_wxyz=tuple(geo.R_to_quat(geo.euler_to_R(0, math.radians(-90), 0))))
+                        gimbal_q_wxyz=tuple(camera.R_to_quat(camera.euler_to_R(0, math.radians(-90), 0))))
     b = TelemetrySample(t_s=1.0, lat_deg=47.0001, lon_deg=8.0, rel_alt_m=50.0, yaw_rad=math.radians(90),
-                        gimbal_q_wxyz=tuple(geo.R_to_quat(geo.euler_to_R(0, math.radians(-30), 0))))
+                        gimbal_q_wxyz=tuple(camera.R_to_quat(camera.euler_to_R(0, math.radians(-30), 0))))
     log = read_tlog(write_tlog(tmp_path / "s.tlog", [a, b]))
     m = log.sample_at(0.5)
     assert m.rel_alt_m == pytest.approx(45.0) and m.lat_deg == pytest.approx(47.00005)
     assert m.yaw_rad == pytest.approx(math.radians(45), abs=1e-6)
-    _, pitch, _ = geo.R_to_euler(geo.quat_to_R(m.gimbal_q_wxyz))
+    _, pitch, _ = camera.R_to_euler(camera.quat_to_R(m.gimbal_q_wxyz))
     assert math.degrees(pitch) == pytest.approx(-60.0, abs=1e-4)
     with pytest.raises(RangebenchError, match=r"s.tlog: telemetry covers 0.00-1.00 s, the clip needs 0.00-1.20 s"):
         poses_for_frames(log, 7, 5.0, REF)
@@ -189,7 +196,7 @@ def test_dji_srt_variants(tmp_path):
     assert log.samples[1].lat_deg == 47.37691 and log.samples[1].lon_deg == 8.54171
     assert log.samples[1].rel_alt_m == 40.5 and log.frame_numbers == [1, 2] and log.focal_len_mm == [24.0, 24.0]
     assert log.samples[0].gimbal_q_wxyz is None
-    fwd = geo.pose_from_telemetry(log.samples[1], REF).R_world_from_cam[:, 2]
+    fwd = camera.pose_from_telemetry(log.samples[1], REF).R_world_from_cam[:, 2]
     assert math.degrees(math.atan2(fwd[0], fwd[1])) == pytest.approx(90.0, abs=1e-6)
     assert math.degrees(math.asin(fwd[2])) == pytest.approx(-45.0, abs=1e-6)
     old = parse_srt(SRT_OLD, "b.SRT")

@@ -136,9 +136,8 @@ def test_live_scanner_takes_no_packet_from_garbage():
 def test_live_replay_runs_through_hostile_packets(tmp_path):
     """A live UDP link carrying packets with yaw = inf and lat = 214.7 deg: the replay keeps
     going, places every frame and names the bad values in replay.json."""
-    from tests.test_replay import _flight, _free_port, _wait_bound, make_run
-
     from rangebench.telemetry.live import send_tlog
+    from tests.test_replay import _flight, _free_port, _wait_bound, make_run
 
     clean = write_tlog(tmp_path / "clean.tlog", _flight(2.0))
     run = make_run(tmp_path / "run", clean, n_frames=25)

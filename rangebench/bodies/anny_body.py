@@ -21,9 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-from rangebench.bodies.base import Body, LinearBlendSkin, Palette, PosedSequence, clothing_colors, palette_rng, select_frames
-from rangebench.bodies.skeleton import (J, JOINT_NAMES, N_JOINTS, PARENTS, forward_kinematics,
-                                        skeleton, sole_heights)
+from rangebench.bodies.base import (
+    Body,
+    LinearBlendSkin,
+    Palette,
+    PosedSequence,
+    clothing_colors,
+    palette_rng,
+    select_frames,
+)
+from rangebench.bodies.skeleton import JOINT_NAMES, N_JOINTS, PARENTS, J, forward_kinematics, skeleton, sole_heights
 from rangebench.env import PROJECT_ROOT
 from rangebench.errors import RangebenchError, file_error
 from rangebench.types import Motion
@@ -95,14 +102,13 @@ def _align(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def build_anny_asset(path: str | Path = ASSET_PATH) -> Path:
     """Build the low-poly anny asset from the anny package (needs torch; ~5 s with anny's
     cache under ``ANNY_CACHE_DIR``, minutes and ~790 MB of cache the first time)."""
+    import anny
     import fast_simplification
     import torch
     from scipy.spatial import cKDTree
 
-    import anny
-    from rangebench.runio import atomic_path
-
     from rangebench import progress
+    from rangebench.runio import atomic_path
 
     progress.message("building the anny body model (first time only: minutes; cached afterwards)")
     model = anny.Anny()

@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from rangebench.bodies.skeleton import J, JOINT_NAMES, N_JOINTS
+from rangebench.bodies.skeleton import JOINT_NAMES, N_JOINTS, J
 from rangebench.types import Motion
 
 # Parts for clothing colours, keyed by the SMPL-X joint that dominates a vertex.

@@ -10,8 +10,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from rangebench.bodies.base import (Body, LinearBlendSkin, Palette, PosedSequence, clothing_colors, decimate_skinned,
-                                   palette_rng, select_frames)
+from rangebench.bodies.base import (
+    Body,
+    LinearBlendSkin,
+    Palette,
+    PosedSequence,
+    clothing_colors,
+    decimate_skinned,
+    palette_rng,
+    select_frames,
+)
 from rangebench.bodies.keypoints import coco_keypoints_3d
 from rangebench.bodies.skeleton import N_JOINTS, rotvec_to_matrix, skeleton, to_character_frame
 from rangebench.types import Motion

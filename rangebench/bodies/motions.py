@@ -20,8 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
-from rangebench.bodies.skeleton import (J, MIRROR_PERM, N_JOINTS, forward_kinematics, matrix_to_rotvec,
-                                        mirror_rotvec, rotvec_to_matrix, skeleton, sole_heights)
+from rangebench.bodies.skeleton import (
+    MIRROR_PERM,
+    N_JOINTS,
+    J,
+    forward_kinematics,
+    matrix_to_rotvec,
+    mirror_rotvec,
+    rotvec_to_matrix,
+    skeleton,
+    sole_heights,
+)
 from rangebench.errors import RangebenchError, file_error
 from rangebench.types import INTENTS, Motion
 

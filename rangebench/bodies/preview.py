@@ -40,16 +40,16 @@ def render_clip(motion: Motion, out: str | Path, *, body: str = "anny", width_px
     an H.264 mp4 over a static backdrop (``plate_out``: also write the backdrop alone as
     a PNG, the clean plate for background subtraction). Returns ``{"out", "n_frames", "size", "body",
     "person_px"}`` (``person_px``: median person height in pixels)."""
-    from rangebench import camera as geo
+    from rangebench import camera
     from rangebench.bodies import get_body
     from rangebench.bodies.rendering import render_character
     from rangebench.render import Light, Renderer
     from rangebench.video import VideoWriter
 
     posed = get_body(body).pose(motion, height_m=height_m, palette_seed=seed)
-    cam = geo.intrinsics(width_px, height_px, hfov_deg=hfov_deg)
+    cam = camera.intrinsics(width_px, height_px, hfov_deg=hfov_deg)
     pitch = -math.atan2(cam_height_m - 0.9, distance_m)
-    pose = geo.camera_pose([0.0, -distance_m, cam_height_m], pitch_rad=pitch)
+    pose = camera.camera_pose([0.0, -distance_m, cam_height_m], pitch_rad=pitch)
     bg = background(width_px, height_px, seed, horizon=float(np.clip(0.5 + 0.5 * pitch, 0.05, 0.9)), path=path)
     light = Light(direction_world=(0.4, 0.6, -0.7))
     if plate_out is not None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from rangebench.bodies.base import PosedSequence
 from rangebench.camera import project, rot_z
-from rangebench.render import Light, RenderResult, Renderer, mesh_from_arrays
+from rangebench.render import Light, Renderer, RenderResult, mesh_from_arrays
 from rangebench.types import CameraModel, CameraPose
 
 # How far (m) a keypoint may sit behind the rendered surface at its pixel and still

@@ -16,25 +16,25 @@ def geometry_report(width_px: int, height_px: int, *, hfov_deg: float | None, df
                     alt_m: float, pitch_deg: float, roll_deg: float = 0.0, pixel: tuple[float, float] | None = None,
                     person_height_m: float = 1.75, max_range_m: float = 200.0) -> dict:
     """Everything `rangebench geometry` prints, as a dict (camera heading north)."""
-    from rangebench import camera as geo
+    from rangebench import camera
 
     if alt_m <= 0:
         raise RangebenchError(f"--alt: expected a height above ground > 0 m, got {alt_m}")
     if not -90.0 <= pitch_deg <= 90.0:
         raise RangebenchError(f"--pitch: expected -90..90 degrees (-90 = straight down), got {pitch_deg}")
     try:
-        cam = geo.intrinsics(width_px, height_px, hfov_deg=hfov_deg, dfov_deg=dfov_deg)
+        cam = camera.intrinsics(width_px, height_px, hfov_deg=hfov_deg, dfov_deg=dfov_deg)
     except ValueError as e:
         raise RangebenchError(f"--hfov/--dfov: {e}") from None
-    pose = geo.camera_pose([0.0, 0.0, alt_m], roll_rad=math.radians(roll_deg), pitch_rad=math.radians(pitch_deg))
+    pose = camera.camera_pose([0.0, 0.0, alt_m], roll_rad=math.radians(roll_deg), pitch_rad=math.radians(pitch_deg))
     out: dict = {"size": [width_px, height_px], "hfov_deg": cam.hfov_deg, "vfov_deg": cam.vfov_deg,
-                 "dfov_deg": geo.dfov_from_hfov(cam.hfov_deg, width_px, height_px), "fx_px": cam.fx,
+                 "dfov_deg": camera.dfov_from_hfov(cam.hfov_deg, width_px, height_px), "fx_px": cam.fx,
                  "alt_m": alt_m, "pitch_deg": pitch_deg, "roll_deg": roll_deg, "person_height_m": person_height_m}
     if pixel is not None:
         u, v = pixel
         if not (0 <= u <= width_px and 0 <= v <= height_px):
             raise RangebenchError(f"--pixel: {u},{v} is outside the {width_px}x{height_px} image")
-        hit = geo.pixel_to_ground(cam, pose, [[u, v]])
+        hit = camera.pixel_to_ground(cam, pose, [[u, v]])
         if not hit.hit[0]:
             out.update(pixel=[u, v], hits_ground=False, slant_range_m=None, ground_range_m=None,
                        ground_xy_m=None, person_height_px=None)
@@ -42,24 +42,24 @@ def geometry_report(width_px: int, height_px: int, *, hfov_deg: float | None, df
             p = hit.point_m[0]
             out.update(pixel=[u, v], hits_ground=True, slant_range_m=float(hit.slant_range_m[0]),
                        ground_range_m=float(hit.ground_range_m[0]), ground_xy_m=[float(p[0]), float(p[1])],
-                       person_height_px=float(geo.person_height_px(cam, pose, p[None], person_height_m)[0]))
+                       person_height_px=float(camera.person_height_px(cam, pose, p[None], person_height_m)[0]))
         return out
     cx = width_px / 2
     edges = {"bottom": height_px - 0.5, "centre": height_px / 2, "top": 0.5}
     footprint = {}
     for name, v in edges.items():
-        hit = geo.pixel_to_ground(cam, pose, [[cx, v]])
+        hit = camera.pixel_to_ground(cam, pose, [[cx, v]])
         footprint[name] = ({"ground_range_m": float(hit.ground_range_m[0]), "slant_range_m": float(hit.slant_range_m[0])}
                            if hit.hit[0] else {"ground_range_m": None, "slant_range_m": None})
     out["footprint"] = footprint
     rows = []
     for s in np.arange(10.0, max_range_m + 1e-9, 10.0):
-        g = geo.ground_point_at_slant_range(pose, float(s))
+        g = camera.ground_point_at_slant_range(pose, float(s))
         if g is None:
             rows.append({"slant_range_m": float(s), "ground_range_m": None, "person_height_px": None, "in_view": False})
             continue
-        pr = geo.project(cam, pose, g[None])
-        h = geo.person_height_px(cam, pose, g[None], person_height_m)[0]
+        pr = camera.project(cam, pose, g[None])
+        h = camera.person_height_px(cam, pose, g[None], person_height_m)[0]
         rows.append({"slant_range_m": float(s), "ground_range_m": float(math.hypot(g[0], g[1])),
                      "person_height_px": float(h) if np.isfinite(h) else None, "in_view": bool(pr.in_image[0])})
     out["person_height_table"] = rows

@@ -52,8 +52,8 @@ def register(app: typer.Typer) -> None:
     ):
         """Replay a run's frames in step with live MAVLink: live pose, live distances, rolling
         detection rate by distance; writes replay.json."""
-        from rangebench.runio import latest_run
         from rangebench.replay import ReplayConfig, replay
+        from rangebench.runio import latest_run
 
         run_dir = run or latest_run()
         if run_dir is None:

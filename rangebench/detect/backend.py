@@ -263,7 +263,6 @@ class PoseDetector:
 
     def forward(self, pixels: np.ndarray):
         """The model on a prepared uint8 batch (B, H, W, 3); returns raw predictions."""
-        import torch
 
         return self.forward_many([pixels])[0]
 

@@ -1,8 +1,8 @@
 """Instance segmentation with a user-supplied ultralytics model (``*-seg.pt``).
 
 Kept in ``rangebench.detect`` beside the pose backends (``backend.py``); ultralytics is
-imported nowhere else but ``rangebench.track.bytetrack`` (its ByteTrack). Used by user footage (ground masks from a segmenter)
-and by cutout extraction (person masks).
+imported nowhere else but ``rangebench.track.bytetrack`` (its ByteTrack). Used by user
+footage (ground masks from a segmenter) and by cutout extraction (person masks).
 """
 
 from __future__ import annotations

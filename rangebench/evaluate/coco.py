@@ -7,8 +7,6 @@ import copy
 import logging
 from typing import Iterable, Sequence
 
-import numpy as np
-
 from rangebench.types import COCO_KEYPOINTS, COCO_SKELETON
 
 log = logging.getLogger(__name__)

@@ -24,8 +24,15 @@ from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import IOU_MATCH
 from rangebench.evaluate.metrics import FrameMatch, bin_table
-from rangebench.runfolder import DETECTIONS, EVAL_MANIFEST, RunFolder, from_coco_results, load_run, read_json, \
-    to_coco_results
+from rangebench.runfolder import (
+    DETECTIONS,
+    EVAL_MANIFEST,
+    RunFolder,
+    from_coco_results,
+    load_run,
+    read_json,
+    to_coco_results,
+)
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)

@@ -191,7 +191,7 @@ def load_classifier(path: str | Path | None = None) -> IntentClassifier:
         raise RangebenchError(f"{p}: intent checkpoint not found{hint}")
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises many types for non-checkpoint bytes
+    except Exception:  # torch raises many types for non-checkpoint bytes
         raise RangebenchError(f"{p}: not a readable intent checkpoint "
                               "(expected a file written by rangebench intent train)") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:

@@ -44,7 +44,7 @@ from typing import Callable
 import numpy as np
 from scipy.special import expit, ndtr
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.intent import normalize as nz
 from rangebench.types import INTENTS
 
@@ -177,7 +177,7 @@ def sample_view(rng: np.random.Generator, cfg: DataConfig):
     """One random drone view: (camera model, pose at frame 0, drift velocity (3,) m/s,
     character anchor (3,) m, character yaw rad, slant range m)."""
     w, h = cfg.sizes_px[rng.integers(len(cfg.sizes_px))]
-    cam = geo.intrinsics(w, h, dfov_deg=float(rng.uniform(*cfg.dfov_deg)))
+    cam = camera.intrinsics(w, h, dfov_deg=float(rng.uniform(*cfg.dfov_deg)))
     alt = float(rng.uniform(*cfg.altitude_m))
     # no steeper than max_depression_deg: a gimbal at -60 deg cannot frame a person
     # right under the drone (and from above the body foreshortens to nothing)
@@ -191,10 +191,10 @@ def sample_view(rng: np.random.Generator, cfg: DataConfig):
     pitch = -depression + rng.uniform(-0.3, 0.3) * math.radians(cam.vfov_deg)
     pitch = float(np.clip(pitch, math.radians(cfg.pitch_deg[0]), math.radians(cfg.pitch_deg[1])))
     yaw = heading + rng.uniform(-0.3, 0.3) * math.radians(cam.hfov_deg)
-    pose = geo.camera_pose([0.0, 0.0, alt], pitch_rad=pitch, yaw_rad=yaw)
-    if not geo.project(cam, pose, anchor[None] + [0, 0, 0.9]).visible[0]:
+    pose = camera.camera_pose([0.0, 0.0, alt], pitch_rad=pitch, yaw_rad=yaw)
+    if not camera.project(cam, pose, anchor[None] + [0, 0, 0.9]).visible[0]:
         pitch = float(np.clip(-depression, math.radians(cfg.pitch_deg[0]), math.radians(cfg.pitch_deg[1])))
-        pose = geo.camera_pose([0.0, 0.0, alt], pitch_rad=pitch, yaw_rad=heading)
+        pose = camera.camera_pose([0.0, 0.0, alt], pitch_rad=pitch, yaw_rad=heading)
     d = rng.uniform(0, 2 * math.pi)
     drift = rng.uniform(0, cfg.max_drift_mps) * np.array([math.cos(d), math.sin(d), rng.uniform(-0.2, 0.2)])
     return cam, pose, drift, anchor, float(rng.uniform(0, 2 * math.pi)), slant
@@ -246,7 +246,7 @@ def _project_view(kp3d: np.ndarray, cam, pose, drift, anchor, yaw_char: float, f
     Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     t = (np.arange(T) / fps)[:, None, None]
     world = kp3d @ Rz.T + anchor - drift[None, None, :] * t
-    pr = geo.project(cam, pose, world.reshape(-1, 3))
+    pr = camera.project(cam, pose, world.reshape(-1, 3))
     return pr.uv_px.reshape(T, 17, 2), pr.visible.reshape(T, 17)
 
 
@@ -290,7 +290,7 @@ def make_windows(split: str, seed: int, cfg: DataConfig | None = None, *, source
                 body = body + rng.normal(0.0, 1.0, (17, 3)) * sd[:, None]
                 cam, pose, drift, anchor, yaw_char, slant = sample_view(rng, cfg)
                 uv, vis = _project_view(body[start:start + W + Hz], cam, pose, drift, anchor, yaw_char, cfg.fps)
-                hpx = float(geo.person_height_px(cam, pose, anchor[None])[0])
+                hpx = float(camera.person_height_px(cam, pose, anchor[None])[0])
                 lv = float(level if level is not None else rng.choice(cfg.levels, p=cfg.level_probs))
                 xy, conf, present = corrupt(rng, uv[:W], vis[:W], hpx, lv)
                 xy, conf = nz.fill_gaps(xy, conf, present)

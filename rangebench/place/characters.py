@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.place import blend
 from rangebench.place.compose import Layer
 from rangebench.types import CameraModel, CameraPose, Placement
@@ -91,7 +91,7 @@ class CutoutCharacter:
         t = self._t(frame)
         anchor = np.asarray(p.anchor_world_m, float)
         h_m = cf.height_m
-        pf = geo.project(cam, pose, np.stack([anchor, anchor + [0, 0, h_m]]))
+        pf = camera.project(cam, pose, np.stack([anchor, anchor + [0, 0, h_m]]))
         if not pf.in_front.all():
             return None
         foot_px, head_px = pf.uv_px[0], pf.uv_px[1]

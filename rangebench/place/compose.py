@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.place import blend
 from rangebench.types import CameraModel, CameraPose
 
@@ -60,7 +60,7 @@ def _shadow_mask(layer: Layer, cam: CameraModel, pose: CameraPose, sun_direction
     if layer.shadow_m is None or not len(layer.shadow_m):
         return None
     ground = shadow_points_on(layer, sun_direction)
-    pr = geo.project(cam, pose, ground)
+    pr = camera.project(cam, pose, ground)
     uv = np.where(pr.in_front[:, None], pr.uv_px, np.nan)
     # close gaps between splatted vertices: their spacing in pixels at this range
     px_per_m = cam.fx / max(float(np.nanmedian(pr.depth_m)), 1e-3)

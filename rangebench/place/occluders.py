@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from rangebench import camera as geo
 from rangebench.render import MeshItem, Renderer
 from rangebench.types import CameraModel, CameraPose
 

@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.detect.tiling import fits_in_tile, tile_grid
 from rangebench.place import groundtruth as gtmod
 from rangebench.place.blend import FootageLook
@@ -88,11 +88,11 @@ def _instance(frame: int, p: Placement, layer, drawn, cam, pose, tiles) -> Groun
     if box is None:
         return None
     foot = np.asarray(layer.foot_m, float)
-    pf = geo.project(cam, pose, foot[None])
-    dist = float(geo.slant_range_m(pose, foot[None])[0])
+    pf = camera.project(cam, pose, foot[None])
+    dist = float(camera.slant_range_m(pose, foot[None])[0])
     ground = float(np.hypot(*(foot[:2] - pose.position_m[:2])))
     alt = float(pose.position_m[2] - foot[2])
-    hpx = float(geo.person_height_px(cam, pose, foot[None], p.height_m)[0])
+    hpx = float(camera.person_height_px(cam, pose, foot[None], p.height_m)[0])
     area = float(drawn.alpha.sum())
     return GroundTruthInstance(
         frame=frame, character_id=p.character_id, sequence=p.sequence, source=p.source, intent=p.intent,

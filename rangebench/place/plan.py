@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.errors import RangebenchError, field_error
 from rangebench.place.config import bin_index, bin_labels
 from rangebench.types import INTENTS, Placement
@@ -91,14 +91,14 @@ def candidate_anchors(scene, span: SequenceSpan, rng: np.random.Generator, n_sam
     head = pts + np.array([0.0, 0.0, PLAN_HEIGHT_M])
     for k, f in enumerate(frames):
         pose = scene.poses[f]
-        pf, ph = geo.project(cam, pose, pts), geo.project(cam, pose, head)
+        pf, ph = camera.project(cam, pose, pts), camera.project(cam, pose, head)
         inside = (pf.in_front & ph.in_front
                   & _within(pf.uv_px, cam, EDGE_MARGIN_PX) & _within(ph.uv_px, cam, EDGE_MARGIN_PX))
         keep &= inside
         h = np.linalg.norm(pf.uv_px - ph.uv_px, axis=1)
         half_w = 0.35 * h + 1.0
         boxes[:, k] = np.stack([pf.uv_px[:, 0] - half_w, ph.uv_px[:, 1], pf.uv_px[:, 0] + half_w, pf.uv_px[:, 1]], 1)
-        dist[:, k] = geo.slant_range_m(pose, pts)
+        dist[:, k] = camera.slant_range_m(pose, pts)
     return Candidates(pts[keep], dist[keep].mean(axis=1), boxes[keep])
 
 

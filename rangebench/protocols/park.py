@@ -12,8 +12,8 @@ from rangebench.errors import file_error
 from rangebench.evaluate.metrics import match_frames, park_rows
 from rangebench.evaluate.pipeline import Scored, Tracked
 from rangebench.place.config import default_bin_edges
-from rangebench.place.plan import IntentDealer, PlanState, SequenceSpan, plan_sequence, sequence_spans
 from rangebench.place.jobs import Job, PlacePlan
+from rangebench.place.plan import IntentDealer, PlanState, SequenceSpan, plan_sequence, sequence_spans
 from rangebench.protocols import Protocol, register
 from rangebench.runfolder import GROUND_TRUTH
 from rangebench.track import ByteTrackAdapter

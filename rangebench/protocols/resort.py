@@ -16,13 +16,13 @@ import math
 
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.matching import iou_matrix
 from rangebench.evaluate.metrics import resort_rows
 from rangebench.evaluate.pipeline import Scored, Tracked
-from rangebench.place.plan import PLAN_HEIGHT_M, SequenceSpan, _facing_camera_yaw
 from rangebench.place.jobs import Job, PlacePlan
+from rangebench.place.plan import PLAN_HEIGHT_M, SequenceSpan, _facing_camera_yaw
 from rangebench.protocols import Protocol, register
 from rangebench.track import central_track
 from rangebench.types import INTENTS, Placement
@@ -42,7 +42,7 @@ def subject_path(scene, n_frames: int, rng: np.random.Generator, away: bool) -> 
     ds = np.linspace(NEAR_M, FAR_M, 241)
     pts = []
     for d in ds:
-        g = geo.ground_point_at_slant_range(p0, float(d))
+        g = camera.ground_point_at_slant_range(p0, float(d))
         pts.append(np.full(3, np.nan) if g is None else g + np.r_[side * lateral, 0.0])
     pts = np.array(pts)
     ok = np.isfinite(pts).all(axis=1)
@@ -51,7 +51,7 @@ def subject_path(scene, n_frames: int, rng: np.random.Generator, away: bool) -> 
     ok &= np.isin(ids, scene.allowed_ids)
     for pose in (p0, p1):
         for h in (0.0, PLAN_HEIGHT_M):
-            pr = geo.project(cam, pose, np.where(ok[:, None], pts, 0.0) + [0, 0, h])
+            pr = camera.project(cam, pose, np.where(ok[:, None], pts, 0.0) + [0, 0, h])
             ok &= pr.in_image
     if ok.sum() < 2:
         raise RangebenchError(f"scene {scene.name!r}: no placement-allowed ground ({', '.join(scene.allowed_classes)}) "
@@ -125,7 +125,7 @@ def geometric_distances(run, dets_by_frame, track: dict[int, int | None]) -> dic
     for f, j in track.items():
         if j is None:
             continue
-        hit = geo.pixel_to_ground(run.camera, run.poses[f], dets_by_frame[f].foot_px()[j][None])
+        hit = camera.pixel_to_ground(run.camera, run.poses[f], dets_by_frame[f].foot_px()[j][None])
         out[f] = float(hit.slant_range_m[0]) if hit.hit[0] else math.nan
     return out
 

@@ -24,14 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from rangebench import camera as geo
-from rangebench import progress
+from rangebench import camera, progress
 from rangebench import runfolder as rf
 from rangebench.binning import assign_bins, bin_label, parse_bins
 from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.matching import IOU_MATCH, match_frame, visible_keypoints
-from rangebench.telemetry.log import GAP_S, SNAP_S, interpolate
 from rangebench.telemetry.live import LOST_AFTER_S, STALE_AFTER_S, LiveFeed, open_source
+from rangebench.telemetry.log import GAP_S, SNAP_S, interpolate
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
@@ -41,7 +40,7 @@ def detection_distances(cam, pose, dets: PoseDetections) -> np.ndarray:
     """Slant range (m) camera -> foot point of each detection (n,); NaN above the horizon."""
     if not len(dets):
         return np.zeros(0)
-    return geo.pixel_to_ground(cam, pose, dets.foot_px()).slant_range_m
+    return camera.pixel_to_ground(cam, pose, dets.foot_px()).slant_range_m
 
 
 @dataclass
@@ -99,7 +98,7 @@ class _Bins:
 class _Run:
     path: Path
     cam: object
-    ref: geo.GeoReference
+    ref: camera.GeoReference
     t_s: np.ndarray
     poses: list | None
     dets: dict
@@ -178,7 +177,7 @@ class _Replay:
         t_tel = float(run.t_s[i]) + self.cfg.time_offset_s
         a = streams.sample(k0)
         s = a if k0 == k1 else interpolate(a, streams.sample(k1), t_tel)
-        pose = geo.pose_from_telemetry(s, run.ref)
+        pose = camera.pose_from_telemetry(s, run.ref)
         dets = run.dets.get(i, PoseDetections.empty())
         d = detection_distances(run.cam, pose, dets)
         nk = visible_keypoints(dets.kpt_conf) if len(dets) else np.zeros(0)
@@ -197,7 +196,7 @@ class _Replay:
             anns = [run.gt.annotations[k] for k in idx]
             feet = np.array([a_.get("foot_px", [(b[0] + b[2]) / 2, b[3]]) for a_, b in zip(anns, xyxy)],
                             float).reshape(-1, 2)
-            gd = geo.pixel_to_ground(run.cam, pose, feet).slant_range_m if len(feet) else np.zeros(0)
+            gd = camera.pixel_to_ground(run.cam, pose, feet).slant_range_m if len(feet) else np.zeros(0)
             row["gt"] = []
             for j, a_ in enumerate(anns):
                 hit = int(det_for[j]) >= 0

@@ -10,14 +10,46 @@ formats (COCO results rows of detections.json, the metrics.csv table).
 """
 
 from rangebench.runfolder.formats import METRICS_CSV_COLUMNS, from_coco_results, metrics_csv, to_coco_results
-from rangebench.runfolder.names import (CAMERA, CONFIG, DETECTIONS, EVAL_MANIFEST, GROUND_TRUTH, MANIFEST,
-                                        METRICS_CSV, METRICS_JSON, PLACEMENTS, POSES, REPLAY, SEGMENTS, TRACKS)
 from rangebench.runfolder.groundtruth import GroundTruthSet, is_visible
-from rangebench.runfolder.read import (Clip, RunFolder, load_run, read_camera, read_detections, read_geo_ref,
-                                       read_json, read_metrics_rows, read_poses)
-from rangebench.runfolder.write import (write_camera, write_config, write_detections, write_eval_manifest,
-                                        write_ground_truth, write_manifest, write_metrics, write_placements,
-                                        write_poses, write_replay, write_tracks)
+from rangebench.runfolder.names import (
+                                        CAMERA,
+                                        CONFIG,
+                                        DETECTIONS,
+                                        EVAL_MANIFEST,
+                                        GROUND_TRUTH,
+                                        MANIFEST,
+                                        METRICS_CSV,
+                                        METRICS_JSON,
+                                        PLACEMENTS,
+                                        POSES,
+                                        REPLAY,
+                                        SEGMENTS,
+                                        TRACKS,
+)
+from rangebench.runfolder.read import (
+                                        Clip,
+                                        RunFolder,
+                                        load_run,
+                                        read_camera,
+                                        read_detections,
+                                        read_geo_ref,
+                                        read_json,
+                                        read_metrics_rows,
+                                        read_poses,
+)
+from rangebench.runfolder.write import (
+                                        write_camera,
+                                        write_config,
+                                        write_detections,
+                                        write_eval_manifest,
+                                        write_ground_truth,
+                                        write_manifest,
+                                        write_metrics,
+                                        write_placements,
+                                        write_poses,
+                                        write_replay,
+                                        write_tracks,
+)
 
 __all__ = [
     "CAMERA", "CONFIG", "DETECTIONS", "EVAL_MANIFEST", "GROUND_TRUTH", "MANIFEST", "METRICS_CSV", "METRICS_CSV_COLUMNS",

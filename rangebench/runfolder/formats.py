@@ -12,7 +12,6 @@ import numpy as np
 
 from rangebench.types import PoseDetections
 
-
 METRICS_CSV_COLUMNS = ("bin", "lo_m", "hi_m", "series", "n_characters", "n_frames", "mean_distance_m",
                        "detection_rate", "detection_rate_ci", "visible_keypoints", "visible_keypoints_ci",
                        "n_with_keypoints", "oks_mean", "oks_ap", "oks_ap50", "intent_accuracy",

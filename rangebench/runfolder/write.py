@@ -10,8 +10,18 @@ import numpy as np
 from rangebench import runio
 from rangebench.camera import GeoReference
 from rangebench.runfolder.formats import metrics_csv
-from rangebench.runfolder.names import (CONFIG, DETECTIONS, EVAL_MANIFEST, GROUND_TRUTH, MANIFEST, METRICS_CSV,
-                                        METRICS_JSON, PLACEMENTS, REPLAY, TRACKS)
+from rangebench.runfolder.names import (
+    CONFIG,
+    DETECTIONS,
+    EVAL_MANIFEST,
+    GROUND_TRUTH,
+    MANIFEST,
+    METRICS_CSV,
+    METRICS_JSON,
+    PLACEMENTS,
+    REPLAY,
+    TRACKS,
+)
 from rangebench.types import CameraModel, CameraPose
 
 

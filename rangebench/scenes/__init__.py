@@ -30,8 +30,8 @@ with cx = W/2 the principal point is the image centre). ``allowed_mask`` cell (r
 sampled at ((c + 0.5) d, (r + 0.5) d).
 """
 
-from rangebench.scenes.config import SceneConfig, load_scene_config
 from rangebench.scenes.catalog import list_scenes, open_scene
+from rangebench.scenes.config import SceneConfig, load_scene_config
 from rangebench.scenes.footage import ProceduralFootage, SceneFootage, footage_root
 from rangebench.scenes.world import GROUND_CLASSES
 

@@ -12,7 +12,7 @@ from typing import Iterator
 
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.env import PROJECT_ROOT
 from rangebench.errors import RangebenchError
 from rangebench.render import MeshItem
@@ -48,7 +48,7 @@ class SceneFootage:
     n_frames: int
     sequence_length: int
     n_sequences: int
-    geo_ref: geo.GeoReference
+    geo_ref: camera.GeoReference
     poses: list[CameraPose]
     ground_classes: dict[int, str]
     allowed_classes: tuple[str, ...]
@@ -130,7 +130,7 @@ class SceneFootage:
         h, w = self.camera.height_px // d_, self.camera.width_px // d_
         uv = self.grid_uv(d_)
         pose = self.poses[frame]
-        rays = geo.pixel_rays(self.camera, pose, uv)
+        rays = camera.pixel_rays(self.camera, pose, uv)
         t = self._first_surface_t(frame, pose, rays, uv)
         return (t * (rays @ pose.R_world_from_cam[:, 2])).reshape(h, w).astype(np.float32)
 
@@ -162,7 +162,7 @@ class ProceduralFootage(SceneFootage):
         self.n_frames = int(self.meta["n_frames"])
         self.sequence_length = int(self.meta["sequence_length"])
         self.n_sequences = max(1, self.n_frames // self.sequence_length) if self.n_frames >= self.sequence_length else 1
-        self.geo_ref = geo.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg, cfg.geo.ground_alt_m)
+        self.geo_ref = camera.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg, cfg.geo.ground_alt_m)
         tl = load_telemetry(self.tlog_path)
         self.poses = poses_for_frames(tl, self.n_frames, self.fps, self.geo_ref)
         self.ground_classes = {int(k): v for k, v in self.meta["ground_classes"].items()}
@@ -184,7 +184,7 @@ class ProceduralFootage(SceneFootage):
         frame = self._check_frame(frame)
         uv = np.atleast_2d(np.asarray(uv_px, float))
         pose = self.poses[frame]
-        return pose, uv, geo.pixel_rays(self.camera, pose, uv)
+        return pose, uv, camera.pixel_rays(self.camera, pose, uv)
 
     def surface_points(self, frame: int, uv_px) -> tuple[np.ndarray, np.ndarray]:
         """World points (n, 3) where pixel rays (``uv_px`` (n, 2), pixel centres at +0.5)

@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench import progress as reporting
 from rangebench.runfolder import write_camera, write_poses
 from rangebench.runio import atomic_path, write_json_atomic
@@ -38,7 +38,7 @@ DETAIL_MAX_LEVEL = 7  # detail mip level (64 cm texels) beyond which it is avera
 
 # ----------------------------------------------------------------------------- flight
 
-def flight_samples(cfg, n_frames: int, ref: geo.GeoReference) -> list[TelemetrySample]:
+def flight_samples(cfg, n_frames: int, ref: camera.GeoReference) -> list[TelemetrySample]:
     """Telemetry samples (quantised exactly as a tlog stores them) of every frame of the
     configured flight. Frame ``i`` is at ``t_s = i / fps``."""
     from rangebench.telemetry import quantize_sample
@@ -71,12 +71,12 @@ def flight_samples(cfg, n_frames: int, ref: geo.GeoReference) -> list[TelemetryS
     roll = np.radians(0.04) * np.sin(2 * np.pi * t / 2.3 + rng.uniform(0, 6))
     out = []
     for i in range(n_frames):
-        R = geo.camera_R_from_angles(float(roll[i]), float(np.radians(pitch[i])), float(yaw[i]))
-        lat, lon, _ = geo.enu_to_geodetic(np.array([xy[i, 0], xy[i, 1], 0.0]), ref.lat_deg, ref.lon_deg, 0.0)
+        R = camera.camera_R_from_angles(float(roll[i]), float(np.radians(pitch[i])), float(yaw[i]))
+        lat, lon, _ = camera.enu_to_geodetic(np.array([xy[i, 0], xy[i, 1], 0.0]), ref.lat_deg, ref.lon_deg, 0.0)
         s = TelemetrySample(
             t_s=float(t[i]), lat_deg=float(lat), lon_deg=float(lon), rel_alt_m=float(alt[i]),
             roll_rad=0.0, pitch_rad=float(np.radians(-1.5 * fl.speed_mps)), yaw_rad=float(np.mod(yaw[i], 2 * np.pi)),
-            gimbal_q_wxyz=tuple(geo.gimbal_quaternion_from_camera_R(R)), gimbal_yaw_in_earth_frame=True)
+            gimbal_q_wxyz=tuple(camera.gimbal_quaternion_from_camera_R(R)), gimbal_yaw_in_earth_frame=True)
         out.append(quantize_sample(s))
     return out
 
@@ -170,7 +170,7 @@ class GroundRenderer:
             c = np.array([m.xy_m[0], m.xy_m[1], 0.0])
             a = np.linspace(0, 2 * np.pi, 16, endpoint=False)
             ring = c + m.radius_m * np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
-            pr = geo.project(cam, pose, ring)
+            pr = camera.project(cam, pose, ring)
             if not pr.in_front.all():
                 continue
             u0, v0 = np.floor(pr.uv_px.min(axis=0)).astype(int) - 1
@@ -183,7 +183,7 @@ class GroundRenderer:
             uu = (np.arange(u0, u1)[:, None] + off[None]).ravel()
             vv = (np.arange(v0, v1)[:, None] + off[None]).ravel()
             U, V = np.meshgrid(uu, vv)
-            hit = geo.pixel_to_ground(cam, pose, np.stack([U.ravel(), V.ravel()], axis=1))
+            hit = camera.pixel_to_ground(cam, pose, np.stack([U.ravel(), V.ravel()], axis=1))
             inside = (np.hypot(hit.point_m[:, 0] - c[0], hit.point_m[:, 1] - c[1]) <= m.radius_m) & hit.hit
             cov = inside.reshape(v1 - v0, ss, u1 - u0, ss).mean(axis=(1, 3))[..., None]
             patch = img[v0:v1, u0:u1].astype(np.float32)
@@ -335,10 +335,10 @@ def box_kernel_1d(length_px: float) -> np.ndarray:
 
 def image_flow_px(cam: CameraModel, a: CameraPose, b: CameraPose) -> np.ndarray:
     """Image motion (2,) px of the ground point seen at (W/2, 0.7 H) from pose a to b."""
-    hit = geo.pixel_to_ground(cam, a, [[cam.width_px / 2, 0.7 * cam.height_px]])
+    hit = camera.pixel_to_ground(cam, a, [[cam.width_px / 2, 0.7 * cam.height_px]])
     if not hit.hit[0]:
         return np.zeros(2)
-    pb = geo.project(cam, b, hit.point_m)
+    pb = camera.project(cam, b, hit.point_m)
     return np.nan_to_num(pb.uv_px[0] - [cam.width_px / 2, 0.7 * cam.height_px])
 
 
@@ -404,9 +404,9 @@ class _RenderJob:
         self.cam_full = cfg.camera.model()
         self.cam = self.cam_full if size is None else self.cam_full.scaled(*size)
         self.n = int(n_frames or cfg.n_frames or cfg.sequence_length)
-        self.ref = geo.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg, cfg.geo.ground_alt_m)
+        self.ref = camera.GeoReference(cfg.geo.lat_deg, cfg.geo.lon_deg, cfg.geo.ground_alt_m)
         self.samples = flight_samples(cfg, self.n, self.ref)
-        self.poses = [geo.pose_from_telemetry(s, self.ref) for s in self.samples]
+        self.poses = [camera.pose_from_telemetry(s, self.ref) for s in self.samples]
         full_px = self.cam_full.width_px * self.cam_full.height_px
         self.bitrate = max(1e6, pc.sensor.bitrate_mbps * 1e6 * (self.cam.width_px * self.cam.height_px) / full_px)
 

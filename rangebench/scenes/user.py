@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.errors import RangebenchError, file_error
 from rangebench.scenes.config import SceneConfig, config_source
 from rangebench.scenes.footage import SceneFootage
@@ -91,7 +91,7 @@ class UserFootage(SceneFootage):
         self.telemetry_path = Path(u.telemetry)
         # The world origin: the first telemetry fix (the take-off point's height is 0).
         s0 = tl.samples[0]
-        self.geo_ref = geo.GeoReference(s0.lat_deg, s0.lon_deg, cfg.geo.ground_alt_m)
+        self.geo_ref = camera.GeoReference(s0.lat_deg, s0.lon_deg, cfg.geo.ground_alt_m)
         self.poses = poses_for_frames(tl, self.n_frames, self.fps, self.geo_ref,
                                       mount_pitch_rad=float(np.radians(u.mount_pitch_deg)))
         g = u.ground
@@ -177,7 +177,7 @@ class UserFootage(SceneFootage):
         pixel (n,); -1 / NaN where the ray misses the ground (sky)."""
         frame = self._check_frame(frame)
         uv = np.atleast_2d(np.asarray(uv_px, float))
-        hit = geo.pixel_to_ground(self.camera, self.poses[frame], uv, self.ground_z_m)
+        hit = camera.pixel_to_ground(self.camera, self.poses[frame], uv, self.ground_z_m)
         cm = self.class_map(frame)
         H, W = cm.shape
         c = np.clip(np.floor(uv[:, 0]).astype(int), 0, W - 1)
@@ -190,7 +190,7 @@ class UserFootage(SceneFootage):
         """Class ids (n,) of world ground points seen in ``frame`` (-1 outside the image)."""
         xy = np.atleast_2d(np.asarray(xy_m, float))
         pts = np.c_[xy[:, :2], np.full(len(xy), self.ground_z_m)]
-        pr = geo.project(self.camera, self.poses[self._check_frame(frame)], pts)
+        pr = camera.project(self.camera, self.poses[self._check_frame(frame)], pts)
         cm = self.class_map(frame)
         ids = np.full(len(xy), -1, np.int64)
         v = pr.visible

@@ -25,9 +25,8 @@ def load_telemetry(path: str | Path, *, time_offset_s: float = 0.0) -> Telemetry
     ``time_offset_s`` shifts every sample time: ``t_s(new) = t_s(file) - time_offset_s``,
     i.e. it is the telemetry time of video frame 0.
     """
-    from dataclasses import replace
-
     import math
+    from dataclasses import replace
 
     path = Path(path)
     if not path.is_file():

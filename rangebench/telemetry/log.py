@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.errors import file_error
 from rangebench.types import CameraPose, TelemetrySample
 
@@ -67,7 +67,7 @@ def _json_value(v):
 
 
 def _attitude_quat(s: TelemetrySample) -> np.ndarray:
-    return geo.R_to_quat(geo.euler_to_R(s.roll_rad, s.pitch_rad, s.yaw_rad))
+    return camera.R_to_quat(camera.euler_to_R(s.roll_rad, s.pitch_rad, s.yaw_rad))
 
 
 def interpolate(a: TelemetrySample, b: TelemetrySample, t_s: float) -> TelemetrySample:
@@ -81,10 +81,10 @@ def interpolate(a: TelemetrySample, b: TelemetrySample, t_s: float) -> Telemetry
     if u >= 1.0:
         return replace(b, t_s=float(t_s))
     lerp = lambda x, y: x + u * (y - x)  # noqa: E731
-    roll, pitch, yaw = geo.R_to_euler(geo.quat_to_R(geo.quat_slerp(_attitude_quat(a), _attitude_quat(b), u)))
+    roll, pitch, yaw = camera.R_to_euler(camera.quat_to_R(camera.quat_slerp(_attitude_quat(a), _attitude_quat(b), u)))
     gq = None
     if a.gimbal_q_wxyz is not None and b.gimbal_q_wxyz is not None:
-        gq = tuple(float(v) for v in geo.quat_slerp(a.gimbal_q_wxyz, b.gimbal_q_wxyz, u))
+        gq = tuple(float(v) for v in camera.quat_slerp(a.gimbal_q_wxyz, b.gimbal_q_wxyz, u))
     elif a.gimbal_q_wxyz is not None or b.gimbal_q_wxyz is not None:
         gq = (a if u < 0.5 else b).gimbal_q_wxyz
     terrain = None
@@ -217,12 +217,12 @@ def frame_times(n_frames: int, fps: float, time_offset_s: float = 0.0) -> np.nda
     return np.arange(int(n_frames)) / float(fps) + float(time_offset_s)
 
 
-def poses_for_frames(log: TelemetryLog, n_frames: int, fps: float, ref: geo.GeoReference, *,
+def poses_for_frames(log: TelemetryLog, n_frames: int, fps: float, ref: camera.GeoReference, *,
                      time_offset_s: float = 0.0, mount_pitch_rad: float = -np.pi / 2) -> list[CameraPose]:
     """Camera pose of every frame of a clip (``rangebench.camera.pose_from_telemetry`` of
     the telemetry interpolated at ``frame_times``). RangebenchError when the log does
     not cover the clip."""
-    return [geo.pose_from_telemetry(s, ref, mount_pitch_rad)
+    return [camera.pose_from_telemetry(s, ref, mount_pitch_rad)
             for s in log.samples_at(frame_times(n_frames, fps, time_offset_s))]
 
 

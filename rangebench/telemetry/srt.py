@@ -21,7 +21,7 @@ import math
 import re
 from pathlib import Path
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.errors import file_error
 from rangebench.telemetry.log import MAX_ABS_ALT_M, BadValues, TelemetryLog, rates
 from rangebench.types import TelemetrySample
@@ -113,9 +113,9 @@ def parse_srt(text: str, path: str | Path = "telemetry.SRT") -> TelemetryLog:
             continue
         gq = None
         if "gb_pitch" in kv:
-            R = geo.euler_to_R(math.radians(kv.get("gb_roll", 0.0)), math.radians(kv["gb_pitch"]),
+            R = camera.euler_to_R(math.radians(kv.get("gb_roll", 0.0)), math.radians(kv["gb_pitch"]),
                                math.radians(kv.get("gb_yaw", 0.0)))
-            gq = tuple(float(v) for v in geo.R_to_quat(R))
+            gq = tuple(float(v) for v in camera.R_to_quat(R))
         samples.append(TelemetrySample(t_s=t_s, lat_deg=lat, lon_deg=lon, rel_alt_m=alt, gimbal_q_wxyz=gq,
                                        yaw_rad=math.radians(kv.get("drone_yaw", kv.get("gb_yaw", 0.0)))))
         frames.append(int(kv["framecnt"]) if "framecnt" in kv else bi)

@@ -17,20 +17,20 @@ import bisect
 import math
 from collections import Counter
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.telemetry import mavlink as mv
 from rangebench.telemetry.log import MAX_ABS_ALT_M, BadValues
 from rangebench.types import TelemetrySample
 
 
 def _euler_at(a, b, u):
-    qa = geo.R_to_quat(geo.euler_to_R(*a))
-    qb = geo.R_to_quat(geo.euler_to_R(*b))
-    return geo.R_to_euler(geo.quat_to_R(geo.quat_slerp(qa, qb, u)))
+    qa = camera.R_to_quat(camera.euler_to_R(*a))
+    qb = camera.R_to_quat(camera.euler_to_R(*b))
+    return camera.R_to_euler(camera.quat_to_R(camera.quat_slerp(qa, qb, u)))
 
 
 def _quat_at(a, b, u):
-    return tuple(float(x) for x in geo.quat_slerp(a, b, u))
+    return tuple(float(x) for x in camera.quat_slerp(a, b, u))
 
 
 def _lerp_at(a, b, u):

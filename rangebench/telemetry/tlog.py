@@ -31,7 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
-from rangebench import camera as geo
+from rangebench import camera
 from rangebench.errors import file_error
 from rangebench.runio import atomic_path
 from rangebench.telemetry import mavlink as mv
@@ -75,7 +75,7 @@ def _velocities_ned_cm_s(samples: Sequence[TelemetrySample]) -> np.ndarray:
     if n < 2:
         return np.zeros((n, 3))
     ref = samples[0]
-    enu = geo.geodetic_to_enu([s.lat_deg for s in samples], [s.lon_deg for s in samples], 0.0,
+    enu = camera.geodetic_to_enu([s.lat_deg for s in samples], [s.lon_deg for s in samples], 0.0,
                               ref.lat_deg, ref.lon_deg)
     enu[:, 2] = [s.rel_alt_m for s in samples]
     t = np.array([s.t_s for s in samples])

@@ -10,8 +10,7 @@ import numpy as np
 
 from rangebench import progress
 from rangebench.types import PoseDetections
-from rangebench.viz.recording import (DET, GT, SOURCE_COLORS, VIDEO, Recording, default_blueprint,
-                                      open_recording)
+from rangebench.viz.recording import DET, SOURCE_COLORS, VIDEO, Recording, default_blueprint, open_recording
 
 log = logging.getLogger(__name__)
 

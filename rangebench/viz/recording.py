@@ -36,7 +36,6 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
-
 import rerun as rr
 import rerun.blueprint as rrb
 
