@@ -58,10 +58,17 @@ def cli(args: list[str], env: dict) -> tuple[dict, float]:
 
 
 def per_frame(units: list[dict]) -> float | None:
-    """Mean seconds per frame of one worker over the units (the projection's unit cost)."""
-    s = sum(u["seconds"] for u in units)
+    """Seconds per frame of one worker over the units, without the once-per-worker setup
+    (imports, world, bodies or detector: ``setup_s``), the projection's unit cost."""
+    s = sum(u["seconds"] - u.get("setup_s", 0.0) for u in units)
     n = sum(u["frames"] for u in units)
     return round(s / n, 4) if n else None
+
+
+def setup(units: list[dict]) -> float | None:
+    """Mean once-per-worker setup seconds (the units that paid it: the first on each worker)."""
+    paid = [u["setup_s"] for u in units if u.get("setup_s", 0.0) > 0.5]
+    return round(sum(paid) / len(paid), 2) if paid else None
 
 
 def run_mode(mode: str, a, root: Path) -> dict:
@@ -78,7 +85,8 @@ def run_mode(mode: str, a, root: Path) -> dict:
     out["stages"]["render"] = {"wall_s": round(wall, 2), "stage_s": t["loop_s"], "frames": n,
                                "frames_per_s": round(n / t["loop_s"], 3),
                                "unit_s_per_frame": per_frame(t.get("units", [])),
-                               "world_s": t["world_s"], "encode_s": t["encode_s"]}
+                               "worker_setup_s": setup(t.get("units", [])), "world_s": t["world_s"],
+                               "encode_s": t["encode_s"]}
     out["clip_sha256"] = sha(Path(res["clip"]))
 
     run = base / "runs" / "bench"
@@ -89,7 +97,7 @@ def run_mode(mode: str, a, root: Path) -> dict:
     out["stages"]["place"] = {"wall_s": round(wall, 2), "stage_s": t["render_s"], "frames": n,
                               "frames_per_s": round(n / t["render_s"], 3),
                               "unit_s_per_frame": per_frame(t.get("units", [])),
-                              "finalize_s": t.get("finalize_s")}
+                              "worker_setup_s": setup(t.get("units", [])), "finalize_s": t.get("finalize_s")}
     out["ground_truth_sha256"] = sha(run / "ground_truth.json")
 
     res, wall = cli(["eval", "--run", str(run), "--bins", "10m", "--no-rerun", "--no-cache", *extra], env)
@@ -98,7 +106,7 @@ def run_mode(mode: str, a, root: Path) -> dict:
     units = (man.get("sweep_scale_out") or {}).get("units", [])
     out["stages"]["eval"] = {"wall_s": round(wall, 2), "stage_s": t["sweep_s"], "frames": n,
                              "frames_per_s": round(n / t["sweep_s"], 3), "unit_s_per_frame": per_frame(units),
-                             "after_sweep_s": round(t["total_s"] - t["sweep_s"], 3)}
+                             "worker_setup_s": setup(units), "after_sweep_s": round(t["total_s"] - t["sweep_s"], 3)}
     out["detections_sha256"] = sha(run / "detections.json")
     return out
 
@@ -144,12 +152,13 @@ def main() -> None:
         return
     print(f"{doc['cpu']}, {doc['cores']} cores, load average {load0[0]:.1f} -> {load1[0]:.1f} (shared machine)")
     print(f"{a.size}, {a.sequences} x {a.sequence_length} frames, body {a.body}")
-    print(f"{'stage':<8}{'mode':<10}{'wall s':>9}{'stage s':>9}{'frames/s':>10}{'speed-up':>10}{'s/frame/worker':>16}")
+    print(f"{'stage':<8}{'mode':<10}{'wall s':>9}{'stage s':>9}{'frames/s':>10}{'speed-up':>10}"
+          f"{'s/frame/worker':>16}{'setup s':>9}")
     for st in ("render", "place", "eval"):
         for r in results:
             v = r["stages"][st]
             print(f"{st:<8}{r['mode']:<10}{v['wall_s']:>9.1f}{v['stage_s']:>9.1f}{v['frames_per_s']:>10.2f}"
-                  f"{v['speedup_stage']:>9.2f}x{(v['unit_s_per_frame'] or 0):>16.3f}")
+                  f"{v['speedup_stage']:>9.2f}x{(v['unit_s_per_frame'] or 0):>16.3f}{(v['worker_setup_s'] or 0):>9.1f}")
     print("identical outputs across modes: " + ", ".join(f"{k.replace('_sha256', '')} {'yes' if v else 'NO'}"
                                                          for k, v in identical.items()))
 

@@ -68,16 +68,18 @@ def sweep_frame_range(det_cfg, tile_cfg, clip_path: str, local_frames: list[int]
     if det_cfg.threads is None and worker_threads():
         det_cfg = replace(det_cfg, threads=worker_threads())
     key = repr(det_cfg)
+    t0 = time.perf_counter()
     if _detector.get("key") != key:
         _detector.clear()
         _detector.update(key=key, detector=load_detector(det_cfg))
+    setup_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     out = {frame_offset + int(i): d for i, d in sweep_video(_detector["detector"], clip_path, tile_cfg,
                                                             frames=local_frames, progress=False)}
     for f in local_frames:
         out.setdefault(frame_offset + int(f), PoseDetections.empty())
     save_detections(Path(out_path), out)
-    return {"frames": len(local_frames), "sweep_s": time.perf_counter() - t0}
+    return {"frames": len(local_frames), "sweep_s": time.perf_counter() - t0, "setup_s": setup_s}
 
 
 def _key_dir(run_path: Path, key: dict) -> Path:
@@ -128,7 +130,8 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
         dets.update(load_detections(Path(u.args[-1])))
     for f in frames:
         dets.setdefault(f, PoseDetections.empty())
-    record = {"workers": workers.describe(), "units": [r.timing() for r in results],
+    record = {"workers": workers.describe(),
+              "units": [{**r.timing(), "setup_s": round(r.value["setup_s"], 3)} for r in results],
               "units_reused": len(units) - len(todo)}
     return dets, record
 

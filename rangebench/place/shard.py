@@ -59,12 +59,14 @@ def place_job_unit(spec: tuple, cfg, cutouts: list[dict], job, seg_dir: str) -> 
     its ground-truth part, which marks it done); returns its stage seconds and CPU seconds."""
     from rangebench.place.jobs import render_job
 
+    t0 = time.perf_counter()
     placer = _worker_placer(spec, cfg, cutouts)
+    setup_s = time.perf_counter() - t0
     before = dict(placer.stage_s)
     cpu0 = time.process_time()
     render_job(placer, job, Path(seg_dir))
     return {"stage_s": {k: placer.stage_s[k] - before.get(k, 0.0) for k in placer.stage_s},
-            "cpu_s": time.process_time() - cpu0}
+            "cpu_s": time.process_time() - cpu0, "setup_s": setup_s}
 
 
 def place_jobs(scene, cfg, cutouts: list[dict], todo: list, seg: Path, workers,
@@ -88,4 +90,4 @@ def place_jobs(scene, cfg, cutouts: list[dict], todo: list, seg: Path, workers,
 
     results = run_units(units, workers, on_done=on_done, running_dir=seg / ".running")
     return {"stage_s": stage, "cpu_s": cpu[0], "frames": sum(u.n_frames for u in units),
-            "units": [r.timing() for r in results]}
+            "units": [{**r.timing(), "setup_s": round(r.value["setup_s"], 3)} for r in results]}

@@ -518,7 +518,10 @@ def render_frame_range(cfg, size, n_frames: int, start: int, stop: int, out_path
     statistics and stage times of those frames."""
     from rangebench.render import Renderer
 
+    t0 = time.perf_counter()
     job = _RenderJob.get(cfg, size, n_frames)
+    job.tiles, job.ground, job.sensor  # noqa: B018  (this worker's world, once per process)
+    setup_s = time.perf_counter() - t0
     out_path = Path(out_path)
     acc = {"ground_s": 0.0, "objects_s": 0.0, "sensor_s": 0.0}
     blur, stats = [], []
@@ -538,7 +541,7 @@ def render_frame_range(cfg, size, n_frames: int, start: int, stop: int, out_path
         arr.flush()
         del arr
     return {"start": start, "stop": stop, "blur": blur, "stats": stats, "timings": acc,
-            "cpu_s": time.process_time() - cpu0}
+            "cpu_s": time.process_time() - cpu0, "setup_s": setup_s}
 
 
 def _render_sharded(job: _RenderJob, folder: Path, workers, bar) -> dict:
@@ -576,7 +579,7 @@ def _render_sharded(job: _RenderJob, folder: Path, workers, bar) -> dict:
             for name in ("ground_s", "objects_s", "sensor_s"):
                 t[name] += v["timings"][name]
             acc["worker_cpu_s"] += v["cpu_s"]
-            acc["units"].append(r.timing())
+            acc["units"].append({**r.timing(), "setup_s": round(v["setup_s"], 3)})
             done[order[r.key]] = v
             bar.update(description=f"render {job.cfg.name} {job.cam.width_px}x{job.cam.height_px} "
                                    f"({len(acc['units'])}/{len(units)} units)")
