@@ -100,12 +100,19 @@ class Workers:
             return int(self.threads)
         return max(1, (os.cpu_count() or 1) // max(1, int(self.processes)))
 
-    def describe(self) -> dict:
-        """For manifests: how the run was scheduled."""
-        d = {"kind": self.kind, "workers": int(self.processes), "threads_per_worker": self.threads_per_worker()}
+    def label(self) -> str:
+        """For progress lines: ``2 processes``, ``Ray (auto)``, ``serial``."""
         if self.ray is not None:
-            d["ray"] = self.ray
-        return d
+            return f"Ray ({self.ray})"
+        return f"{self.processes} processes" if self.processes > 1 else "serial"
+
+    def describe(self) -> dict:
+        """For manifests: how the run was scheduled (on Ray the cluster decides how many
+        tasks run at once: ``workers`` is its CPU count for ``auto``, else null)."""
+        if self.ray is None:
+            return {"kind": self.kind, "workers": int(self.processes), "threads_per_worker": self.threads_per_worker()}
+        n = (int(self.processes) if self.processes > 1 else os.cpu_count()) if self.ray == "auto" else None
+        return {"kind": "ray", "workers": n, "threads_per_worker": int(self.threads or 1), "ray": self.ray}
 
 
 SERIAL = Workers()

@@ -114,7 +114,7 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
     runio.write_json_atomic(unit_dir / "key.json", key)  # what these unit files were swept with
     units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir)
     todo = [u for u in units if not Path(u.args[-1]).exists()]
-    label = f"sweep on {workers.kind} x{workers.processes}"
+    label = f"sweep on {workers.label()}"
     with progress.task(f"{label} (0/{len(todo)} units)", total=len(frames), enabled=show_progress) as bar:
         bar.skip(sum(u.n_frames for u in units) - sum(u.n_frames for u in todo))
         finished = []

@@ -153,7 +153,7 @@ def _render_jobs_sharded(scene, cfg: PlaceConfig, cutouts: list[dict], jobs: lis
 
     todo = [j for j in jobs if not job_done(j, seg)]
     t0 = time.perf_counter()
-    label = f"place {scene.name} on {workers.kind} x{workers.processes}"
+    label = f"place {scene.name} on {workers.label()}"
     with progress.task(f"{label} (0/{len(todo)} jobs)", total=sum(j.n_frames for j in jobs),
                        enabled=show_progress) as bar:
         bar.skip(sum(j.n_frames for j in jobs if j not in todo))
