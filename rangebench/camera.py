@@ -7,6 +7,7 @@ pitch -90 deg = nadir).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -348,3 +349,45 @@ def ground_point_at_slant_range(pose: CameraPose, slant_m: float, azimuth_dir_xy
     gr = np.sqrt(slant_m ** 2 - h ** 2)
     xy = pose.position_m[:2] + fwd * gr
     return np.array([xy[0], xy[1], ground_z_m])
+
+
+@dataclass(frozen=True)
+class RowHeights:
+    """Per image row (arrays of length H), over the sampled columns of that row: the
+    expected image height (px) of a standing person whose feet are on the ground there
+    (``height_px`` the median over columns, ``height_min_px`` / ``height_max_px``) and the
+    slant range (m) to that ground point (``range_m``, ``range_min_m``, ``range_max_m``).
+    NaN where no sampled column sees the ground (at or above the horizon);
+    ``ground_hit`` (H,) is True where at least one does."""
+
+    height_px: np.ndarray
+    height_min_px: np.ndarray
+    height_max_px: np.ndarray
+    range_m: np.ndarray
+    range_min_m: np.ndarray
+    range_max_m: np.ndarray
+    ground_hit: np.ndarray
+
+
+def person_height_per_row(cam: CameraModel, pose: CameraPose, height_m: float = 1.75, ground_z_m: float = 0.0,
+                          n_columns: int = 5) -> RowHeights:
+    """Expected pixel height of a standing ``height_m`` person with feet on the plane
+    z = ``ground_z_m`` at each image row, sampled at ``n_columns`` columns evenly across
+    the image (a rolled camera's rows are not at one range). Pure geometry: each row's
+    pixel centres are cast onto the ground and ``person_height_px`` projects feet and
+    head top."""
+    H, W = cam.height_px, cam.width_px
+    n = max(1, int(n_columns))
+    us = np.linspace(0.5, W - 0.5, n) if n > 1 else np.array([cam.cx])
+    uv = np.stack(np.meshgrid(us, np.arange(H) + 0.5), axis=-1).reshape(-1, 2)  # row-major (H * n, 2)
+    hit = pixel_to_ground(cam, pose, uv, ground_z_m)
+    h = np.full(len(uv), np.nan)
+    if hit.hit.any():
+        h[hit.hit] = person_height_px(cam, pose, hit.point_m[hit.hit], height_m)
+    h = h.reshape(H, n)
+    r = np.where(hit.hit, hit.slant_range_m, np.nan).reshape(H, n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # rows with no ground stay NaN
+        return RowHeights(np.nanmedian(h, axis=1), np.nanmin(h, axis=1), np.nanmax(h, axis=1),
+                          np.nanmedian(r, axis=1), np.nanmin(r, axis=1), np.nanmax(r, axis=1),
+                          np.isfinite(h).any(axis=1))

@@ -20,7 +20,8 @@ app = typer.Typer(
 )
 
 # Order is the order of `rangebench --help`.
-COMMAND_MODULES = ("place", "eval", "view", "replay", "scenes", "avatars", "intent", "telemetry", "geometry")
+COMMAND_MODULES = ("place", "eval", "view", "replay", "scenes", "avatars", "intent", "telemetry", "geometry",
+                   "detector_curve")
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"rangebench.commands.{_name if _name != 'eval' else 'eval_'}").register(app)

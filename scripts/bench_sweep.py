@@ -8,7 +8,11 @@ full-frame pass so that every method sees exactly the same 32 tiles of a 4K fram
       tiling, batched model, NMS, shift, merge);
   (b) SAHI ``get_sliced_prediction`` (batch 1 and batch 8) on the decoded frames;
   (c) naive: ultralytics ``YOLO.predict`` on each tile in turn;
-  (d) the bare batched model forward on the same prepared tiles at batch 1..32.
+  (d) the bare batched model forward on the same prepared tiles at batch 1..32;
+  (e) ``--adaptive``: the range-adaptive layouts (``--tiling adaptive``, goals speed and
+      range) against the uniform grid, both with the full-frame pass as ``eval`` runs
+      them: on the synthetic frames with a stated pose (14 m up, 22 deg down, the park
+      camera) and on frames of the rendered park footage with their real poses.
 
 Frames: a real person photo (ultralytics' bus.jpg) pasted at several sizes and across
 tile borders onto a textured 4K background. SAHI is installed for this script only
@@ -16,6 +20,8 @@ tile borders onto a textured 4K background. SAHI is installed for this script on
 not a project dependency); without it (b) is skipped and said so.
 
     .venv/bin/python scripts/bench_sweep.py --frames 3 --backends torch,openvino [--json]
+    .venv/bin/python scripts/bench_sweep.py --frames 2 --backends openvino --adaptive-only --park-frames 4 \
+        --park-run runs/park_seed0
 """
 
 from __future__ import annotations
@@ -164,6 +170,103 @@ def naive_runner(weights: Path, tile: TileConfig, det):
     return run
 
 
+SYNTH_POSE = {"position_m": [0.0, 0.0, 14.0], "pitch_deg": -22.0, "dfov_deg": 82.0}
+
+
+def _timed(methods: dict, reps: int, n_frames: dict) -> tuple[dict, dict]:
+    """Best-of-``reps`` seconds per frame of each method (rotating the order each round)
+    and each method's last output."""
+    best = {k: float("inf") for k in methods}
+    outputs = {}
+    names = list(methods)
+    for rep in range(reps):
+        for name in names[rep % len(names):] + names[:rep % len(names)]:
+            t0 = time.perf_counter()
+            outputs[name] = methods[name]()
+            best[name] = min(best[name], (time.perf_counter() - t0) / n_frames[name])
+            print(f"rep {rep} {name}: {best[name]:.2f} s/frame (best so far)", file=sys.stderr, flush=True)
+    return best, outputs
+
+
+def _park_case(park_run: Path | None, n: int):
+    """(name, video, frame indices, camera, poses, about) of ``n`` frames spread over a
+    park run folder's composite (read only) or, without one, the most detailed rendered
+    park footage, each with its real pose."""
+    if park_run is not None:
+        from rangebench.evaluate.runfolder import load_run
+
+        run = load_run(park_run)
+        clip = run.clips[0]
+        idx = np.linspace(0, clip.n_frames - 1, n).round().astype(int).tolist()
+        return ("park", clip.path, idx, run.camera, run.poses[clip.frame_offset:clip.frame_offset + clip.n_frames],
+                {"run": str(park_run), "clip": clip.path.name, "frames": idx,
+                 "altitude_m": [round(float(run.poses[clip.frame_offset + i].position_m[2]), 2) for i in idx]})
+    from rangebench.scenes import load_scene_config
+    from rangebench.scenes.footage import ProceduralFootage, footage_root, is_rendered
+
+    cfg = load_scene_config("park")
+    done = [ProceduralFootage(cfg, p) for p in sorted((footage_root() / "park").glob("*")) if is_rendered(p)]
+    if not done:
+        raise RuntimeError("no rendered park footage (rangebench scenes render park) and no --park-run")
+    fs = max(done, key=lambda f: f.camera.width_px * f.camera.height_px)
+    idx = np.linspace(0, fs.n_frames - 1, n).round().astype(int).tolist()
+    return ("park", fs.clip_path, idx, fs.camera, fs.poses,
+            {"clip": str(fs.clip_path), "frames": idx,
+             "altitude_m": [round(float(fs.poses[i].position_m[2]), 2) for i in idx]})
+
+
+def adaptive_bench(det, video: Path, n_synth: int, park_frames: int, reps: int, park_run: Path | None = None) -> dict:
+    """Uniform grid (+ full-frame pass) vs the adaptive layouts, on the synthetic frames
+    with ``SYNTH_POSE`` and on ``park_frames`` frames of the park footage with their
+    real poses. Returns s/frame, ratios and tiles per frame."""
+    from rangebench import camera as geo
+    from rangebench.detect.adaptive import AdaptiveConfig, tiler_for, uniform_layout
+
+    tile = TileConfig()  # eval's default: 640/128 with the full-frame pass
+    out: dict = {"tile": {"tile_px": tile.tile_px, "overlap_px": tile.overlap_px, "full_frame": True}}
+    cases = []
+    cam = geo.intrinsics(*_video_size(video), dfov_deg=SYNTH_POSE["dfov_deg"])
+    pose = geo.camera_pose(SYNTH_POSE["position_m"], pitch_rad=np.radians(SYNTH_POSE["pitch_deg"]))
+    cases.append(("synthetic", video, list(range(n_synth)), cam, [pose] * n_synth, dict(SYNTH_POSE)))
+    if park_frames:
+        try:
+            cases.append(_park_case(park_run, park_frames))
+        except Exception as e:  # noqa: BLE001  (a bench: say why the park rows are missing)
+            out["park_skipped"] = f"{type(e).__name__}: {e}"
+    for name, path, idx, cam, poses, about in cases:
+        methods, n_of, tilers = {}, {}, {}
+        methods["uniform"] = lambda p=path, i=idx: [x for _, x in sweep_video(det, p, tile, frames=i, progress=False)]
+        for goal in ("speed", "range"):
+            tilers[goal] = tiler_for(det.weights_path, det.cfg.imgsz, cam, poses, AdaptiveConfig(goal=goal), tile)
+            methods[f"adaptive-{goal}"] = (lambda p=path, i=idx, t=tilers[goal]: [
+                x for _, x in sweep_video(det, p, tile, frames=i, progress=False, layouts=t.layout)])
+        for k in methods:
+            n_of[k] = len(idx)
+        list(sweep_video(det, path, tile, frames=idx[:1], progress=False))  # warm-up
+        best, outs = _timed(methods, reps, n_of)
+        lay = {g: tilers[g].layout(idx[0]) for g in tilers}
+        uni = uniform_layout(cam.width_px, cam.height_px, tile, det.cfg.imgsz)
+        size = (cam.width_px, cam.height_px)
+        out[name] = {
+            "about": about, "n_frames": len(idx), "s_per_frame": {k: round(v, 4) for k, v in best.items()},
+            "speed_up_vs_uniform": {k: round(best["uniform"] / v, 3) for k, v in best.items() if k != "uniform"},
+            "model_inputs_per_frame_first": {"uniform": round(uni.cost(det.cfg.imgsz, size, tile.full_frame_imgsz), 2),
+                                             **{f"adaptive-{g}": round(lay[g].cost(det.cfg.imgsz, size,
+                                                                                   tile.full_frame_imgsz), 2)
+                                                for g in lay}},
+            "n_detections": {k: int(sum(len(d) for d in v)) for k, v in outs.items()},
+            "layout_first_frame": {g: lay[g].summary() for g in lay},
+        }
+    return out
+
+
+def _video_size(path: Path) -> tuple[int, int]:
+    from rangebench.video import probe
+
+    info = probe(path)
+    return info["width_px"], info["height_px"]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=3)
@@ -176,6 +279,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-naive", action="store_true")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--out", type=Path, help="also write the results JSON here")
+    ap.add_argument("--adaptive", action=argparse.BooleanOptionalAction, default=True,
+                    help="also time the adaptive layouts (uniform + full-frame pass as the baseline)")
+    ap.add_argument("--adaptive-only", action="store_true", help="only the adaptive comparison (e)")
+    ap.add_argument("--park-frames", type=int, default=2, help="park frames for (e); 0: none")
+    ap.add_argument("--park-run", type=Path, help="park run folder for (e) (read only; default: the rendered "
+                                                   "park footage)")
     a = ap.parse_args(argv)
     import os
 
@@ -194,6 +303,17 @@ def main(argv=None) -> int:
     with VideoWriter(video, 30, w, h, crf=18) as vw:
         for f in frames:
             vw.write(f)
+    if a.adaptive_only:
+        be = a.backends.split(",")[-1]
+        res["adaptive"] = {be: adaptive_bench(load_detector(DetectorConfig(backend=be, batch=a.batch)), video, n,
+                                              a.park_frames, a.reps, a.park_run)}
+        res["load_avg_end"] = os.getloadavg()
+        td.cleanup()
+        text = json.dumps(res, indent=None if a.json else 2, default=float)
+        if a.out:
+            a.out.write_text(json.dumps(res, indent=2, default=float) + "\n")
+        print(text)
+        return 0
     tiles = [f[y0:y1, x0:x1] for f in frames for (x0, y0, x1, y1) in grid]
     methods: dict = {}   # name -> callable returning per-frame boxes or detections
     dets: dict = {}
@@ -235,6 +355,8 @@ def main(argv=None) -> int:
             outputs[name] = methods[name]()
             best[name] = min(best[name], (time.perf_counter() - t0) / n)
             print(f"rep {rep} {name}: {best[name]:.2f} s/frame (best so far)", file=sys.stderr, flush=True)
+    if a.adaptive:
+        res["adaptive"] = {be: adaptive_bench(dets[be], video, n, a.park_frames, a.reps, a.park_run) for be in backends}
     td.cleanup()
     res["s_per_frame"] = {k: round(v, 4) for k, v in best.items()}
     res["load_avg_end"] = os.getloadavg()

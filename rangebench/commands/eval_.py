@@ -31,8 +31,11 @@ def print_result(r: dict) -> None:
     """The rich tables shown without ``--json``."""
     c = out_console
     cached = " (cached detections reused)" if r["detections_cached"] else ""
-    c.print(f"[bold]{r['run']}[/]  {r['protocol']}  {Path(r['model']).name} ({r['backend']}), tiles "
-            f"{r['tile_px']}/{r['overlap_px']} px @ imgsz {r['imgsz']}, {r['stride_note']}{cached}")
+    tiling = r.get("tiling") or {"mode": "uniform"}
+    tiles = f"tiles {r['tile_px']}/{r['overlap_px']} px" if tiling["mode"] == "uniform" else \
+        f"adaptive tiles ({tiling['config']['goal']} goal, {tiling['mean_tiles_per_frame']} tiles/frame)"
+    c.print(f"[bold]{r['run']}[/]  {r['protocol']}  {Path(r['model']).name} ({r['backend']}), {tiles} "
+            f"@ imgsz {r['imgsz']}, {r['stride_note']}{cached}")
     c.print(f"{r['n_frames_evaluated']} frames, {r['n_detections']} detections, {r['n_characters']} "
             f"character-sequences; intent: {r['intent']}")
     if not r["n_characters"]:
@@ -97,6 +100,20 @@ def closing_lines(r: dict) -> list[str]:
             "; ".join(files)]
 
 
+def tiling_config(tiling: str, goal: str, max_range_m: float | None):
+    """``--tiling`` / ``--adaptive-goal`` / ``--max-range-m`` -> None (uniform) or an
+    ``AdaptiveConfig``."""
+    from rangebench.detect.adaptive import TILINGS, AdaptiveConfig
+
+    if tiling not in TILINGS:
+        raise RangebenchError(f"--tiling: expected uniform or adaptive, got {tiling!r}")
+    if tiling == "uniform":
+        if max_range_m is not None:
+            raise RangebenchError("--max-range-m applies to --tiling adaptive only")
+        return None
+    return AdaptiveConfig(goal=goal, max_range_m=max_range_m)
+
+
 def register(app: typer.Typer) -> None:
     # The option defaults are the detect module's config defaults (one source of truth).
     from rangebench.detect.backend import DetectorConfig
@@ -118,6 +135,14 @@ def register(app: typer.Typer) -> None:
         imgsz: int = typer.Option(D.imgsz, "--imgsz", help="Model input size for tiles (tile < imgsz upsamples)."),
         full_frame: bool = typer.Option(T.full_frame, "--full-frame/--no-full-frame",
                                         help="Add the reduced full-frame pass."),
+        tiling: str = typer.Option("uniform", "--tiling", help="uniform (the paper's 640/128 grid) | adaptive "
+                                                               "(tile scales per band of rows from each frame's "
+                                                               "camera pose; docs/eval.md)."),
+        adaptive_goal: str = typer.Option("speed", "--adaptive-goal",
+                                          help="With --tiling adaptive: speed (uniform's range, least compute) | "
+                                               "range (furthest range at <= 1.25x uniform's compute)."),
+        max_range_m: float = typer.Option(None, "--max-range-m", help="With --tiling adaptive: rows whose ground "
+                                                                      "lies beyond this slant range are not swept."),
         conf: float = typer.Option(D.conf, "--conf", help="Detection score threshold."),
         batch: int = typer.Option(D.batch, "--batch", help="Tiles per model call."),
         stride: int = typer.Option(1, "--stride", help="Evaluate every K-th frame (quick CPU runs)."),
@@ -144,7 +169,8 @@ def register(app: typer.Typer) -> None:
         except ValueError as e:
             raise RangebenchError(f"--tile/--overlap: {e}") from None
         det = DetectorConfig(model=model, backend=backend, imgsz=imgsz, conf=conf, batch=batch)
-        opts = EvalOptions(run=Path(run), bins=bins, detector=det, tiles=tiles, stride=stride, protocol=protocol,
+        opts = EvalOptions(run=Path(run), bins=bins, detector=det, tiles=tiles,
+                           tiling=tiling_config(tiling, adaptive_goal, max_range_m), stride=stride, protocol=protocol,
                            intent_model=intent_model, intent=intent, rerun=not no_rerun, seed=seed,
                            reuse_detections=not no_cache, progress=True, workers=workers_from_cli(workers, ray))
         result = run_eval(opts)

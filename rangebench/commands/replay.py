@@ -48,10 +48,17 @@ def register(app: typer.Typer) -> None:
         first_packet_timeout_s: float = typer.Option(30.0, "--wait-s", help="Give up when nothing arrives for this long."),
         bins: str = typer.Option("10m", "--bins", help="Distance bins: '10m' or edges such as 0,25,50,100."),
         baud: int = typer.Option(57600, "--baud", help="Serial baud rate."),
+        tiling: str = typer.Option("uniform", "--tiling", help="uniform: replay the run's detections.json | adaptive: "
+                                                               "sweep each frame with tiles laid out from the live "
+                                                               "pose (docs/eval.md)."),
+        adaptive_goal: str = typer.Option("speed", "--adaptive-goal", help="With --tiling adaptive: speed | range."),
+        max_range_m: Optional[float] = typer.Option(None, "--max-range-m",
+                                                    help="With --tiling adaptive: rows beyond this range not swept."),
         as_json: bool = JSON_OPTION,
     ):
         """Replay a run's frames in step with live MAVLink: live pose, live distances, rolling
         detection rate by distance; writes replay.json."""
+        from rangebench.commands.eval_ import tiling_config
         from rangebench.replay import ReplayConfig, replay
         from rangebench.runio import latest_run
 
@@ -64,5 +71,6 @@ def register(app: typer.Typer) -> None:
             rerun_path = Path(run_dir) / "replay.rrd"
         cfg = ReplayConfig(telemetry=telemetry, speed=speed, time_offset_s=time_offset_s, until_s=until_s,
                            idle_end_s=idle_end_s, first_packet_timeout_s=first_packet_timeout_s, bins=bins,
-                           rerun=rerun, rerun_path=rerun_path, baud=baud)
+                           rerun=rerun, rerun_path=rerun_path, baud=baud,
+                           tiling=tiling_config(tiling, adaptive_goal, max_range_m))
         emit(replay(run_dir, cfg), as_json, _print)

@@ -26,6 +26,17 @@ Public API::
 - ``sweep_video(detector, path, tile_cfg, *, frames=None, stride=1, progress=True)``
   yields ``(frame_index, PoseDetections)``; decoding + tiling run in a thread while the
   model runs.
+- Range-adaptive tiling (``detect.adaptive``): ``adaptive_layout(cam, pose, band,
+  AdaptiveConfig(goal="speed"|"range", max_range_m=None), tile_cfg, imgsz) -> TileLayout``
+  (bands of rows with their own tile scale from the expected person height per row;
+  rows above the horizon / beyond range / unreachable skipped and named);
+  ``uniform_layout(w, h, tile_cfg, imgsz)`` is today's grid; ``tiler_for(weights, imgsz,
+  cam, poses, cfg, tile_cfg)`` gives per-frame layouts (uniform, with one warning, for a frame
+  without a pose); ``sweep_frame(..., layout=)`` / ``sweep_video(..., layouts=)`` run
+  them, provenance ``"tile:i:b<band>:s<scale>"``.
+- Detector curve (``detect.curve``): the JSON format of ``rangebench detector-curve``,
+  ``find_curve(model_sha256)`` (measured one in the cache, else the shipped one for
+  ``yolo11n-pose.pt``), ``band_from_document`` -> ``ReliableBand(lo_px, cut_px, hi_px)``.
 - ``to_coco_results(frame_index, dets)`` / ``from_coco_results(rows)``: the run folder's
   ``detections.json`` rows (COCO results + ``track_id`` + ``provenance``), defined in
   ``rangebench.runfolder`` (the run folder's format owner).

@@ -175,6 +175,7 @@ def merge_detections(dets: PoseDetections, regions: np.ndarray, scales: np.ndarr
 
 
 def _source_key(s: str) -> tuple[int, int]:
-    """Sort "tile:2" before "tile:10" and "full" last."""
-    kind, _, idx = s.partition(":")
+    """Sort "tile:2" before "tile:10" (and "tile:2:b0:s1" by its tile number) and "full" last."""
+    kind, _, rest = s.partition(":")
+    idx = rest.partition(":")[0]
     return (1, 0) if kind == "full" else (0, int(idx) if idx.isdigit() else 0)

@@ -47,6 +47,7 @@ class EvalOptions:
     bins: str = "10m"
     detector: object = None
     tiles: object = None
+    tiling: object = None  # None: the uniform grid; a detect.adaptive.AdaptiveConfig: adaptive layouts
     stride: int = 1
     protocol: str | None = None  # None: the run's manifest says
     intent_model: str | None = None
@@ -106,17 +107,21 @@ def detections_from_coco(results: list[dict], frames) -> dict[int, PoseDetection
     return out
 
 
-def detector_key(det_cfg, tile_cfg, stride: int, run: RunFolder) -> dict:
+def detector_key(det_cfg, tile_cfg, stride: int, run: RunFolder, tiling=None) -> dict:
     """What the detections depend on; a cached ``detections.json`` is reused only when
-    all of it is equal (the weights by content hash)."""
+    all of it is equal (the weights by content hash; ``tiling`` only when adaptive, so
+    that uniform keys stay as they were)."""
     from rangebench.detect.backend import resolve_model
 
     weights = resolve_model(det_cfg.model)
     sha = runio.file_sha256(weights) if weights.is_file() else "dir:" + hashlib.sha256(
         b"".join(p.read_bytes() for p in sorted(weights.glob("*")) if p.is_file())).hexdigest()
-    return {"model": str(weights), "model_sha256": sha, "detector": asdict(det_cfg), "tiles": asdict(tile_cfg),
-            "stride": int(stride), "n_frames": run.n_frames,
-            "videos": [{"file": c.path.name, "size": c.path.stat().st_size} for c in run.clips]}
+    key = {"model": str(weights), "model_sha256": sha, "detector": asdict(det_cfg), "tiles": asdict(tile_cfg),
+           "stride": int(stride), "n_frames": run.n_frames,
+           "videos": [{"file": c.path.name, "size": c.path.stat().st_size} for c in run.clips]}
+    if tiling is not None:
+        key["tiling"] = {"adaptive": asdict(tiling)}
+    return key
 
 
 def store_detections(run_dir: Path, results: list[dict], key: dict, tracker: str) -> None:
@@ -146,16 +151,31 @@ def _cached_detections(run: RunFolder, key: dict, frames) -> dict[int, PoseDetec
         return None
 
 
-def _sweep(run: RunFolder, det_cfg, tile_cfg, frames: list[int], show_progress: bool) -> dict[int, PoseDetections]:
-    """Run the tiled sweep over the evaluated frames of every clip."""
+def _tiler(run: RunFolder, det_cfg, tile_cfg, tiling):
+    """The adaptive tiler of a run (layouts from its camera and poses), or None."""
+    if tiling is None:
+        return None
+    from rangebench.detect.adaptive import tiler_for
+    from rangebench.detect.backend import resolve_model
+
+    return tiler_for(resolve_model(det_cfg.model), det_cfg.imgsz, run.camera, run.poses, tiling, tile_cfg,
+                     warn=progress.message)
+
+
+def _sweep(run: RunFolder, det_cfg, tile_cfg, frames: list[int], show_progress: bool,
+           tiler=None) -> dict[int, PoseDetections]:
+    """Run the tiled sweep over the evaluated frames of every clip (``tiler``: adaptive
+    layouts per frame, ``detect.adaptive``)."""
     from rangebench.detect import load_detector, sweep_video
 
     detector = load_detector(det_cfg)
     out: dict[int, PoseDetections] = {}
     for clip in run.clips:
         local = [f - clip.frame_offset for f in frames if clip.frame_offset <= f < clip.frame_offset + clip.n_frames]
+        layouts = None if tiler is None else (lambda i, off=clip.frame_offset: tiler.layout(off + int(i)))
         if local:
-            for i, dets in sweep_video(detector, clip.path, tile_cfg, frames=local, progress=show_progress):
+            for i, dets in sweep_video(detector, clip.path, tile_cfg, frames=local, progress=show_progress,
+                                       layouts=layouts):
                 out[clip.frame_offset + int(i)] = dets
     for f in frames:
         out.setdefault(f, PoseDetections.empty())
@@ -279,12 +299,13 @@ def run_eval(opts: EvalOptions) -> dict:
     protocol.check_run(run)
     frames = list(range(0, run.n_frames, int(opts.stride)))
     clock.lap("load_s")
-    key = detector_key(det_cfg, tile_cfg, int(opts.stride), run)
+    key = detector_key(det_cfg, tile_cfg, int(opts.stride), run, opts.tiling)
+    tiler = _tiler(run, det_cfg, tile_cfg, opts.tiling)
     dets = _cached_detections(run, key, frames) if opts.reuse_detections else None
     cached = dets is not None
     scale = None  # per-unit timings of a sharded sweep, for the manifest
     if not cached:
-        dets, scale = _sweep_frames(run, opts, det_cfg, tile_cfg, frames, key)
+        dets, scale = _sweep_frames(run, opts, det_cfg, tile_cfg, frames, key, tiler)
         clock.lap("sweep_s")
     tracked = protocol.track(run, dets, int(opts.stride), cached)
     clock.lap("track_s")
@@ -299,19 +320,23 @@ def run_eval(opts: EvalOptions) -> dict:
     clock.lap("bins_s")
     result = _result(run, protocol.name, opts, det_cfg, tile_cfg, key, frames, results, scored, cached, tracker,
                      intent_note, edges, table, summary)
-    _write_outputs(run, opts, result, scored, tracked.dets, frames, table, summary, det_cfg, tile_cfg, clock)
+    if tiler is not None:  # uniform runs keep today's metrics.json exactly
+        result["tiling"] = _tiling_summary(tiler, frames)
+    _write_outputs(run, opts, result, scored, tracked.dets, frames, table, summary, det_cfg, tile_cfg, clock, tiler)
     _write_manifest(run, opts, key, tracker, intent_note, cached, det_cfg, tile_cfg, result, scale)
     return result
 
 
-def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], key: dict):
-    """The tiled sweep of the evaluated frames, on parallel workers when given
-    (``evaluate.shard``); returns (detections, per-unit timings or None)."""
+def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], key: dict, tiler=None):
+    """The tiled sweep of the evaluated frames (``tiler``: adaptive layouts), on parallel
+    workers when given (``evaluate.shard``); returns (detections, per-unit timings or None)."""
     if opts.workers is not None and opts.workers.parallel:
         from rangebench.evaluate.shard import sweep_sharded
 
+        if tiler is not None:
+            raise RangebenchError("--tiling adaptive runs in one process for now; leave out --workers")
         return sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress)
-    return _sweep(run, det_cfg, tile_cfg, frames, opts.progress), None
+    return _sweep(run, det_cfg, tile_cfg, frames, opts.progress, tiler), None
 
 
 class _Clock:
@@ -372,7 +397,7 @@ def _result(run, protocol: str, opts, det_cfg, tile_cfg, key, frames, results, s
 
 
 def _write_outputs(run, opts, result, scored: Scored, dets, frames, table, summary, det_cfg, tile_cfg,
-                   clock: _Clock) -> None:
+                   clock: _Clock, tiler=None) -> None:
     """tracks.json, figure.png, run.rrd, then metrics.csv/json with the timings and outputs."""
     from rangebench.viz.figures import park_figure
 
@@ -381,7 +406,8 @@ def _write_outputs(run, opts, result, scored: Scored, dets, frames, table, summa
     crossing = {s: v["drop_below_range_m"] for s, v in summary["series"].items()}
     park_figure(run.path / "figure.png", _plain(table),
                 title=f"{run.path.name}: {result['protocol']}, {Path(result['model']).name} ({det_cfg.backend}), "
-                      f"tiles {tile_cfg.tile_px}px @ {det_cfg.imgsz}",
+                      + (f"tiles {tile_cfg.tile_px}px @ {det_cfg.imgsz}" if tiler is None else
+                         f"adaptive tiles ({tiler.cfg.goal} goal) @ {det_cfg.imgsz}"),
                 subtitle="" if stride == 1 else stride_note(stride),
                 intent_note=None if result["intent"] == "ok" else result["intent"], threshold_range=crossing)
     clock.lap("figure_s")
@@ -390,7 +416,8 @@ def _write_outputs(run, opts, result, scored: Scored, dets, frames, table, summa
         from rangebench.viz.eval_recording import write_eval_recording
 
         write_eval_recording(run.path / "run.rrd", run, frames, dets, scored.matches, table, summary,
-                             tile_cfg, _summary_text(_plain(result)), opts.progress, rows=scored.rows)
+                             tile_cfg, _summary_text(_plain(result)), opts.progress, rows=scored.rows,
+                             layout_of=None if tiler is None else tiler.layout)
         clock.lap("rerun_s")
         outputs.insert(5, "run.rrd")
     result["outputs"] = outputs
@@ -405,11 +432,24 @@ def _write_manifest(run, opts, key, tracker, intent_note, cached, det_cfg, tile_
         "options": {"bins": opts.bins, "stride": int(opts.stride), "protocol": result["protocol"],
                     "iou_min": opts.iou_min, "seed": opts.seed, "n_boot": opts.n_boot,
                     "intent_model": opts.intent_model, "intent": intent_note, "rerun": opts.rerun,
-                    "detector": asdict(det_cfg), "tiles": asdict(tile_cfg)},
+                    "detector": asdict(det_cfg), "tiles": asdict(tile_cfg),
+                    "tiling": result.get("tiling", {"mode": "uniform"})},
         "detections_cached": cached, "timings": result["timings"], "sweep_scale_out": scale,
         "git_revision": runio.git_revision(),
         "versions": runio.versions(), "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     })
+
+
+def _tiling_summary(tiler, frames: list[int]) -> dict:
+    """``{"mode": "uniform"}``, or the adaptive tiler's summary (goal, band, layouts of
+    the evaluated frames: tiles per frame, fallbacks, the first frame's bands and
+    skipped rows); with cached detections the layouts are recomputed (deterministic)."""
+    if tiler is None:
+        return {"mode": "uniform"}
+    if tiler.n_adaptive + tiler.n_fallback == 0:
+        for f in frames:
+            tiler.layout(f)
+    return dict(tiler.summary(), mode="adaptive")
 
 
 def _plain(obj):

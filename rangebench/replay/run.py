@@ -16,10 +16,11 @@ or after the last position, are counted but not placed.
 from __future__ import annotations
 
 import bisect
+import json
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +61,7 @@ class ReplayConfig:
     rerun_path: Path | None = None
     baud: int = 57600
     show_table: bool = True
+    tiling: object = None  # None: the run's detections.json; an AdaptiveConfig: sweep each frame from the live pose
 
 
 @dataclass
@@ -170,6 +172,8 @@ class _Replay:
         self.live_vs_recorded: list[float] = []
         n = len(run.t_s)
         self.counts = {"total": n, "placed": 0, "in_gap": 0, "before_stream": 0, "after_stream": 0, "not_reached": 0}
+        self.sweeper = None if cfg.tiling is None else _live_sweeper(run, cfg.tiling)
+        self.n_tiles = 0
 
     def place(self, i: int, k0: int, k1: int) -> None:
         """Frame ``i`` with the live pose interpolated between position samples k0, k1."""
@@ -178,7 +182,12 @@ class _Replay:
         a = streams.sample(k0)
         s = a if k0 == k1 else interpolate(a, streams.sample(k1), t_tel)
         pose = camera.pose_from_telemetry(s, run.ref)
-        dets = run.dets.get(i, PoseDetections.empty())
+        layout = None
+        if self.sweeper is None:
+            dets = run.dets.get(i, PoseDetections.empty())
+        else:  # what a drone would do: tiles laid out from the pose it has just received
+            dets, layout = self.sweeper.detect(i, pose)
+            self.n_tiles += len(layout.tiles)
         d = detection_distances(run.cam, pose, dets)
         nk = visible_keypoints(dets.kpt_conf) if len(dets) else np.zeros(0)
         tracks = {}
@@ -215,6 +224,10 @@ class _Replay:
         self.counts["placed"] += 1
         if self.rec is not None:
             self._log(i, pose, dets, d, gt, row)
+            if layout is not None:
+                from rangebench.viz.eval_recording import log_adaptive_layout
+
+                log_adaptive_layout(self.rec, i, layout, run.cam.width_px)
 
     def _log(self, i, pose, dets, d, gt, row) -> None:
         from rangebench.viz.recording import DET
@@ -232,6 +245,27 @@ class _Replay:
 
     def skip(self, kind: str) -> None:
         self.counts[{"gap": "in_gap", "before": "before_stream", "after": "after_stream"}[kind]] += 1
+
+
+def _live_sweeper(run: _Run, tiling):
+    """Detector + adaptive tiler sweeping the run's clips from the live poses."""
+    from rangebench.detect import load_detector
+    from rangebench.detect.adaptive import tiler_for
+    from rangebench.detect.sweep import LiveSweeper
+    from rangebench.detect.tiling import TileConfig
+
+    from rangebench.detect.backend import DetectorConfig
+
+    man = run.path / "eval_manifest.json"  # the detector (and tiles) the run was evaluated with, when known
+    opts = (json.loads(man.read_text()).get("options", {}) if man.exists() else {})
+    try:
+        det_cfg = DetectorConfig(**opts["detector"]) if isinstance(opts.get("detector"), dict) else DetectorConfig()
+        tile_cfg = TileConfig(**opts["tiles"]) if isinstance(opts.get("tiles"), dict) else TileConfig()
+    except (TypeError, ValueError) as e:
+        raise file_error(man, f"options.detector/tiles: {e}") from None
+    det = load_detector(det_cfg)
+    tiler = tiler_for(det.weights_path, det.cfg.imgsz, run.cam, None, tiling, tile_cfg)
+    return LiveSweeper(det, [(c.path, c.frame_offset, c.n_frames) for c in run.clips], tiler, tile_cfg)
 
 
 def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
@@ -329,6 +363,10 @@ def _result(rp: _Replay, source, wall_s: float, end_reason: str) -> dict:
         "link_state": feed.link.state, "link_changes": feed.link.changes,
         "telemetry_span_s": [P[0], P[-1]] if P else None,
         "frames": rp.counts,
+        "tiling": {"mode": "uniform", "detections": "the run's detections.json"} if rp.sweeper is None else {
+            "mode": "adaptive", "detections": "swept per frame with tiles laid out from the live pose",
+            "config": asdict(cfg.tiling), "model": str(rp.sweeper.detector.weights_path),
+            "mean_tiles_per_frame": round(rp.n_tiles / rp.counts["placed"], 2) if rp.counts["placed"] else None},
         "metrics": {
             "bins": cfg.bins, "per_bin": rows, "n_gt": n_gt, "n_detected": n_det,
             "detection_rate": n_det / n_gt if n_gt else None,

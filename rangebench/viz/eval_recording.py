@@ -50,6 +50,14 @@ def _log_world(rec: Recording, run) -> None:
                                   [p.get("source", "avatar") for p in ps], frame=first)
 
 
+def log_adaptive_layout(rec, frame: int, lay, width_px: int) -> None:
+    """An adaptive layout on the image: tiles labelled ``tile:i b<band> x<scale>``, skipped
+    foot rows as full-width boxes labelled with why (``above the horizon``, ...)."""
+    labels = [f"tile:{i} b{int(b)} x{float(s):g}" for i, (b, s) in enumerate(zip(lay.tile_band, lay.tile_scale))]
+    skipped = [[0, sk.row0, width_px, sk.row1] for sk in lay.skipped]
+    rec.log_tile_layout(frame, lay.tiles, labels, skipped, [f"not swept: {sk.reason}" for sk in lay.skipped])
+
+
 def _intent_label(row: dict | None) -> str:
     """``" · go away ✓"`` or ``" · dancing ✗ (is laughing)"`` for a classified character."""
     if not row or not row.get("intent_pred"):
@@ -73,12 +81,14 @@ def character_label(ann: dict, score: float | None, row: dict | None) -> str:
 
 def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame: dict[int, PoseDetections],
                          matches: dict, table: list[dict], summary: dict, tile_cfg, summary_text: str,
-                         show_progress: bool = True, rows: list[dict] | None = None) -> Path:
+                         show_progress: bool = True, rows: list[dict] | None = None, layout_of=None) -> Path:
     """Write ``run.rrd``: composite video, camera + world, GT and detections per
     evaluated frame, per-frame and per-bin metrics, the summary and a default blueprint.
 
     ``rows`` (per character per sequence, from the evaluator): each character's predicted
-    intent and c10 are shown in its ground-truth label and logged as ``intent/c10/c<id>``."""
+    intent and c10 are shown in its ground-truth label and logged as ``intent/c10/c<id>``.
+    ``layout_of(frame)``: the frame's adaptive ``TileLayout`` (tiles per frame, and the
+    foot rows not swept with why); None: the uniform grid, static."""
     from rangebench.detect.tiling import tile_grid
 
     bars = [f"{m}/{s}" for m in BAR_METRICS for s in dict.fromkeys(e["series"] for e in table)]
@@ -90,7 +100,8 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
                                 entity=f"{VIDEO}_{k}" if multi else VIDEO, clear_after=multi)
         _log_world(rec, run)
         W, H = run.camera.width_px, run.camera.height_px
-        rec.log_tile_grid(tile_grid(W, H, tile_cfg.tile_px, tile_cfg.overlap_px))
+        if layout_of is None:
+            rec.log_tile_grid(tile_grid(W, H, tile_cfg.tile_px, tile_cfg.overlap_px))
         intent_of = {(int(r["sequence"]), int(r["character_id"])): r for r in rows or [] if "character_id" in r}
         for (seq, cid), r in intent_of.items():
             c10 = r.get("c10")
@@ -98,6 +109,8 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
                 rec.log_scalar(f"intent/c10/c{cid}", float(c10), frame=int(r.get("first_frame", 0)))
         with progress.task(f"rerun {Path(path).name}", len(frames), enabled=show_progress) as bar:
             for f in frames:
+                if layout_of is not None:
+                    log_adaptive_layout(rec, f, layout_of(f), W)
                 d = dets_by_frame.get(f, PoseDetections.empty())
                 rec.log_pose_detections(DET, f, d)
                 m = matches.get(f)

@@ -167,6 +167,19 @@ class Recording:
                                           colors=[(255, 255, 255, 45)], radii=1.0, show_labels=False),
                         static=True)
 
+    def log_tile_layout(self, frame: int, tiles_xyxy_px, labels: Sequence[str], skipped_xyxy_px,
+                        skipped_labels: Sequence[str]) -> None:
+        """One frame's adaptive tiles (n, 4) px with their band/scale labels, and the
+        bands of foot rows no tile sweeps (m, 4) px, labelled with why."""
+        self.set_frame(frame)
+        t = np.asarray(tiles_xyxy_px, float).reshape(-1, 4)
+        self.stream.log(TILES, rr.Boxes2D(array=t, array_format=rr.Box2DFormat.XYXY, labels=list(labels),
+                                          colors=[(255, 255, 255, 70)], radii=1.0, show_labels=False))
+        k = np.asarray(skipped_xyxy_px, float).reshape(-1, 4)
+        self.stream.log(f"{TILES}/not_swept", rr.Boxes2D(array=k, array_format=rr.Box2DFormat.XYXY,
+                                                         labels=list(skipped_labels), colors=[(255, 80, 80, 60)],
+                                                         radii=2.0, show_labels=True))
+
     def log_video_asset(self, path: str | Path, frames: Sequence[int] | None = None,
                         frame_offset: int = 0, entity: str = VIDEO, clear_after: bool = False) -> np.ndarray:
         """The composite clip as a static ``AssetVideo`` with one ``VideoFrameReference``

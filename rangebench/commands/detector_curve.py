@@ -1,0 +1,64 @@
+"""`rangebench detector-curve`: a pose model's detection probability vs person pixel height."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from rangebench.commands._common import JSON_OPTION, emit, out_console
+
+
+def register(app: typer.Typer) -> None:
+    from rangebench.detect.backend import DetectorConfig
+
+    D = DetectorConfig()
+
+    @app.command("detector-curve")
+    def detector_curve_cmd(
+        model: str = typer.Option(None, "--model", help="Pose model: .pt, .onnx or OpenVINO folder "
+                                                        "(default: the shipped COCO yolo11n-pose.pt)."),
+        backend: str = typer.Option(D.backend, "--backend", help="torch | onnx | openvino."),
+        imgsz: int = typer.Option(D.imgsz, "--imgsz", help="Model input size (the curve is at 1x of it)."),
+        scene: str = typer.Option("park", "--scene", help="Scene whose rendered ground the avatars stand on."),
+        n_heights: int = typer.Option(20, "--heights", min=4, help="Person heights from --min-px to --max-px."),
+        min_px: float = typer.Option(15.0, "--min-px", help="Smallest person height (px)."),
+        max_px: float = typer.Option(350.0, "--max-px", help="Largest person height (px)."),
+        bodies: str = typer.Option("anny,mannequin", "--bodies", help="Comma-separated bodies."),
+        intents: str = typer.Option("come to me,go away,dancing", "--intents", help="Comma-separated intents."),
+        yaws: str = typer.Option("0,90,200", "--yaws", help="Comma-separated yaws (deg)."),
+        seed: int = typer.Option(0, "--seed", help="Seed of motions, frames and backgrounds."),
+        out: Path = typer.Option(None, "--out", help="Folder for detector_curve.json + .png "
+                                                     "(default: runs/detector_curve_<model hash>)."),
+        as_json: bool = JSON_OPTION,
+    ):
+        """Render avatars at 15-350 px on the scene's ground, run the model at 1x, fit detection
+        probability vs pixel height; write a plot, the JSON curve and the reliable band that
+        `--tiling adaptive` reads (stored by model hash in the cache)."""
+        from rangebench.detect import load_detector
+        from rangebench.detect.curve import write_curve
+        from rangebench.evaluate.detector_curve import curve_figure, detector_curve
+        from rangebench.runio import runs_root
+
+        det = load_detector(DetectorConfig(model=model, backend=backend, imgsz=imgsz))
+        b = [s.strip() for s in bodies.split(",") if s.strip()]
+        i = [s.strip() for s in intents.split(",") if s.strip()]
+        y = [float(s) for s in yaws.split(",") if s.strip()]
+        doc = detector_curve(det, scene=scene, n_heights=n_heights, min_px=min_px, max_px=max_px, bodies=b,
+                             intents=i, yaws_deg=y, seed=seed)
+        folder = out or runs_root() / f"detector_curve_{doc['model_sha256'][:16]}"
+        folder.mkdir(parents=True, exist_ok=True)
+        cached = write_curve(doc)
+        write_curve(doc, folder / "detector_curve.json")
+        png = curve_figure(doc, folder / "detector_curve.png")
+        r = {"model": doc["model"], "model_sha256": doc["model_sha256"], "n_samples": doc["n_samples"],
+             "fit": doc["fit"], "reliable_band": doc["reliable_band"], "json": str(folder / "detector_curve.json"),
+             "figure": str(png), "cached_for_adaptive_tiling": str(cached)}
+
+        def show(r):
+            band = r["reliable_band"]
+            out_console.print(f"{r['model']}: p(detect) = 0.5 at {r['fit']['h50_px']:.0f} px; reliable "
+                              f"(p >= {band['p_reliable']:g}) from {band['lo_px']:.0f} px; {r['n_samples']} samples")
+            out_console.print(f"wrote {r['json']}, {r['figure']} (adaptive tiling reads {r['cached_for_adaptive_tiling']})")
+
+        emit(r, as_json, show)
