@@ -248,7 +248,7 @@ def build_layout(rows: RowHeights, scale_of_row: np.ndarray, why: list[str | Non
         y0 = max(0, int(math.floor(r0 - 1.1 * hmax_row[r0])))  # the head of a person at the top row
         y1 = min(H, int(math.ceil(r1 + 0.05 * hmax + 2)))  # feet a little below the bottom row
 
-        def overlap_at(row, r1=r1):
+        def overlap_at(row, r0=r0, r1=r1):
             return int(math.ceil(1.05 * hmax_row[min(max(row, r0), r1 - 1)]))
 
         tile_px = max(STRIDE, int(round(imgsz / s)))

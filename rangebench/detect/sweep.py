@@ -255,6 +255,8 @@ class LiveSweeper:
 
         k = next((k for k, (_, off, n) in enumerate(self.clips) if off <= f < off + n), None)
         if k is None:
+            from rangebench.errors import RangebenchError
+
             raise RangebenchError(f"frame {f} is in no clip of the run")
         path, off, n = self.clips[k]
         if self._clip != k or self._it is None or self._next > f - off:
