@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rangebench import camera as geo
-from rangebench.detect.adaptive import (AdaptiveConfig, AdaptiveTiler, adaptive_layout, uniform_layout)
+from rangebench.detect.adaptive import AdaptiveConfig, AdaptiveTiler, adaptive_layout, uniform_layout
 from rangebench.detect.curve import ReliableBand, band_from_document, curve_document, fit_logistic
 from rangebench.detect.tiling import TileConfig
 

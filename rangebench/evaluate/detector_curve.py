@@ -127,7 +127,6 @@ def detector_curve(detector, *, scene: str = "park", n_heights: int = 20, min_px
     """Measure and fit the curve of a loaded detector (``detect.load_detector``); returns
     the ``detect.curve`` document (not yet written). Progress through ``rangebench.progress``."""
     from rangebench import progress
-
     from rangebench.detect.curve import curve_document, model_sha256
 
     side = detector.cfg.imgsz

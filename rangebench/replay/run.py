@@ -16,7 +16,6 @@ or after the last position, are counted but not placed.
 from __future__ import annotations
 
 import bisect
-import json
 import logging
 import math
 import time
@@ -251,13 +250,14 @@ def _live_sweeper(run: _Run, tiling):
     """Detector + adaptive tiler sweeping the run's clips from the live poses."""
     from rangebench.detect import load_detector
     from rangebench.detect.adaptive import tiler_for
+    from rangebench.detect.backend import DetectorConfig
     from rangebench.detect.sweep import LiveSweeper
     from rangebench.detect.tiling import TileConfig
-
-    from rangebench.detect.backend import DetectorConfig
+    from rangebench.errors import file_error
+    from rangebench.runfolder.read import read_json
 
     man = run.path / "eval_manifest.json"  # the detector (and tiles) the run was evaluated with, when known
-    opts = (json.loads(man.read_text()).get("options", {}) if man.exists() else {})
+    opts = read_json(man, "eval manifest").get("options", {}) if man.exists() else {}
     try:
         det_cfg = DetectorConfig(**opts["detector"]) if isinstance(opts.get("detector"), dict) else DetectorConfig()
         tile_cfg = TileConfig(**opts["tiles"]) if isinstance(opts.get("tiles"), dict) else TileConfig()
