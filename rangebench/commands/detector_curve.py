@@ -59,6 +59,7 @@ def register(app: typer.Typer) -> None:
             band = r["reliable_band"]
             out_console.print(f"{r['model']}: p(detect) = 0.5 at {r['fit']['h50_px']:.0f} px; reliable "
                               f"(p >= {band['p_reliable']:g}) from {band['lo_px']:.0f} px; {r['n_samples']} samples")
-            out_console.print(f"wrote {r['json']}, {r['figure']} (adaptive tiling reads {r['cached_for_adaptive_tiling']})")
+            out_console.print(f"wrote {r['json']}, {r['figure']} "
+                              f"(adaptive tiling reads {r['cached_for_adaptive_tiling']})")
 
         emit(r, as_json, show)
