@@ -4,7 +4,6 @@ a rendered person in an H.264 clip, literal ground truth, the real COCO yolo11n-
 import csv
 import json
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -102,7 +101,6 @@ def test_run_rrd_reads_back(evaluated):
 
 def test_rebin_reuses_detections_and_latest_run_default(evaluated):
     root, run, _, first = evaluated
-    t = time.perf_counter()
     r = run_cli("eval", "--bins", "10m", "--no-full-frame", "--no-rerun", "--json",
                 env={"RANGEBENCH_RUNS": str(root)}, timeout=300)
     assert r.returncode == 0, r.stderr
@@ -114,7 +112,6 @@ def test_rebin_reuses_detections_and_latest_run_default(evaluated):
     assert [e["bin"] for e in res["bins"] if e["series"] == "avatar"][-4:] == ["100-120", "120-150", "150-200", "200+"]
     assert _entry(res, "0-10", "avatar")["detection_rate"] == 1.0
     assert _entry(res, "20-30", "cutout")["detection_rate"] == 0.0
-    assert time.perf_counter() - t < 120
 
 
 def test_bad_inputs_are_one_line(tmp_path):

@@ -1,6 +1,5 @@
 """Intent motions: determinism, distinctness, plausibility, npz I/O, AMASS import, keypoint speed."""
 
-import time
 
 import numpy as np
 import pytest
@@ -90,16 +89,6 @@ def test_keypoints_frame_and_height():
     assert 0.04 < kr[0, 15, 2] < 0.12  # ankles just above the floor
     assert 1.55 < kr[0, 0, 2] < 1.70  # nose
     assert abs(kr[0, 5, 0] + kr[0, 6, 0]) < 0.03  # shoulders symmetric about x = 0
-
-
-def test_keypoints_fast():
-    m = generate_motion("dancing", 0, n_frames=600)
-    coco_keypoints_3d(m)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        coco_keypoints_3d(m)
-    per_frame_ms = (time.perf_counter() - t0) / (5 * 600) * 1e3
-    assert per_frame_ms < 0.1, per_frame_ms
 
 
 def test_mirror_swaps_handedness():

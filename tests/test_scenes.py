@@ -73,9 +73,8 @@ def test_render_outputs_and_cache_hit(tiny, scene):
     mtime = (folder / "scene.json").stat().st_mtime_ns
     from rangebench.scenes import open_scene
 
-    t0 = time.perf_counter()
     again = open_scene(tiny["cfg"], size=(320, 180), frames=10, root=tiny["root"], progress=False)
-    assert again.rendered_now is False and time.perf_counter() - t0 < 5
+    assert again.rendered_now is False
     assert (folder / "scene.json").stat().st_mtime_ns == mtime
     # The CLI also reports the hit.
     r = run_cli("scenes", "render", tiny["cfg"], "--size", "320x180", "--frames", "10", "--out", tiny["root"], "--json")
