@@ -26,6 +26,21 @@ WGS84_E2 = WGS84_F * (2 - WGS84_F)
 
 # ----------------------------------------------------------------------------- intrinsics
 
+MAX_FRAME_SIDE_PX = 8192  # 8K (DCI 8192x4320, UHD 7680x4320): the largest frame rangebench makes
+MAX_FRAME_PIXELS = 8192 * 4320
+
+
+def frame_size_problem(width_px: int, height_px: int) -> str | None:
+    """Why a frame size cannot be made (a 100000x100000 frame would need 28 GiB per RGB
+    frame), or None when it is within 8K."""
+    if width_px <= 0 or height_px <= 0:
+        return f"expected a positive width and height, got {width_px}x{height_px}"
+    if max(width_px, height_px) > MAX_FRAME_SIDE_PX or width_px * height_px > MAX_FRAME_PIXELS:
+        return (f"{width_px}x{height_px} is larger than 8K (at most {MAX_FRAME_SIDE_PX} px a side and "
+                f"{MAX_FRAME_PIXELS // 10**6} Mpx, e.g. 7680x4320)")
+    return None
+
+
 def hfov_from_dfov(dfov_deg: float, width_px: int, height_px: int) -> float:
     """Horizontal FOV of a square-pixel pinhole camera from its diagonal FOV."""
     diag = np.hypot(width_px, height_px)

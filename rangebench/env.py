@@ -59,3 +59,6 @@ def configure() -> None:
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     os.environ.setdefault("ANNY_CACHE_DIR", str(cache_dir() / "anny"))
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    # rerun's file writer logs a failed write (a full disk) on stderr itself; the recording
+    # module raises it as one clear line instead.
+    os.environ.setdefault("RUST_LOG", "re_sdk=off,re_log_encoding=off")

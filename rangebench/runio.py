@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import platform
@@ -63,6 +64,28 @@ def atomic_path(path: str | Path):
             tmp.unlink()
 
 
+def is_disk_full(e: BaseException) -> bool:
+    """Whether an error is the file system running out of space (or quota)."""
+    return isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT)
+
+
+@contextmanager
+def disk_full_is_one_line(folder: str | Path, resumes: bool = True):
+    """Turn "no space left on device" inside the block into one ``RangebenchError``
+    naming ``folder`` (files are written atomically, so nothing half-written is left)."""
+    from rangebench.errors import RangebenchError
+
+    try:
+        yield
+    except OSError as e:
+        if not is_disk_full(e):
+            raise
+        what = f" writing {Path(e.filename).name}" if e.filename else ""
+        again = "; free space and rerun the same command: it resumes where it stopped" if resumes else \
+            "; free space and rerun"
+        raise RangebenchError(f"{folder}: disk full (no space left on the device{what}){again}") from None
+
+
 def write_text_atomic(path: str | Path, text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
@@ -71,6 +94,27 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 
 def write_json_atomic(path: str | Path, obj: Any, indent: int | None = 2) -> Path:
     return write_text_atomic(path, to_json(obj, indent) + "\n")
+
+
+def read_json_doc(path: str | Path, what: str, kind: type | None = dict):
+    """JSON of a file the project wrote (a manifest, a state file), as ``kind``; one
+    ``RangebenchError`` naming the file when it is missing, unreadable, not JSON or not
+    a ``kind`` (e.g. a manifest that is a list)."""
+    from rangebench.errors import file_error
+
+    path = Path(path)
+    if not path.exists():
+        raise file_error(path, f"{what} not found")
+    try:
+        doc = json.loads(path.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise file_error(path, f"{what} is not valid JSON ({e}); delete or restore the file") from None
+    except OSError as e:
+        raise file_error(path, f"{what} cannot be read ({e.strerror or e})") from None
+    if kind is not None and not isinstance(doc, kind):
+        raise file_error(path, f"{what}: expected a JSON {'object' if kind is dict else kind.__name__}, "
+                               f"got a {type(doc).__name__}")
+    return doc
 
 
 def file_sha256(path: str | Path) -> str:

@@ -38,10 +38,14 @@ def not_built(command: str, issue: int) -> None:
 
 def parse_size(text: str, what: str = "--size") -> tuple[int, int]:
     """``"3840x2160"`` -> (3840, 2160)."""
+    from rangebench.camera import frame_size_problem
+
     try:
         w, h = (int(v) for v in text.lower().split("x"))
         if w <= 0 or h <= 0:
             raise ValueError
-        return w, h
     except ValueError:
         raise RangebenchError(f"{what}: expected WIDTHxHEIGHT such as 3840x2160, got {text!r}") from None
+    if (problem := frame_size_problem(w, h)) is not None:
+        raise RangebenchError(f"{what}: {problem}")
+    return w, h

@@ -173,5 +173,8 @@ def register(app: typer.Typer) -> None:
                            tiling=tiling_config(tiling, adaptive_goal, max_range_m), stride=stride, protocol=protocol,
                            intent_model=intent_model, intent=intent, rerun=not no_rerun, seed=seed,
                            reuse_detections=not no_cache, progress=True, workers=workers_from_cli(workers, ray))
-        result = run_eval(opts)
+        from rangebench.runio import disk_full_is_one_line
+
+        with disk_full_is_one_line(run):
+            result = run_eval(opts)
         emit(result, as_json, print_result)

@@ -18,10 +18,15 @@ def geometry_report(width_px: int, height_px: int, *, hfov_deg: float | None, df
     """Everything `rangebench geometry` prints, as a dict (camera heading north)."""
     from rangebench import camera
 
-    if alt_m <= 0:
-        raise RangebenchError(f"--alt: expected a height above ground > 0 m, got {alt_m}")
-    if not -90.0 <= pitch_deg <= 90.0:
-        raise RangebenchError(f"--pitch: expected -90..90 degrees (-90 = straight down), got {pitch_deg}")
+    if not 0 < alt_m <= 50_000:
+        raise RangebenchError(f"--alt: expected a height above ground in (0, 50000] m, got {alt_m}")
+    if not -90.0 <= pitch_deg < 0.0:
+        raise RangebenchError(f"--pitch: expected a gimbal pitch below the horizon, -90 <= pitch < 0 degrees "
+                              f"(-90 = straight down), got {pitch_deg}")
+    if not -90.0 <= roll_deg <= 90.0:
+        raise RangebenchError(f"--roll: expected -90..90 degrees, got {roll_deg}")
+    if not 0 < person_height_m <= 10:
+        raise RangebenchError(f"--person-height: expected (0, 10] m, got {person_height_m}")
     try:
         cam = camera.intrinsics(width_px, height_px, hfov_deg=hfov_deg, dfov_deg=dfov_deg)
     except ValueError as e:

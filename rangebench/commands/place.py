@@ -54,5 +54,8 @@ def register(app: typer.Typer) -> None:
         cfg = PlaceConfig(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
                           body=body, size=parse_size(size) if size else None, sequence_length=sequence_length,
                           resort_intents=intents, resort_seconds=seconds)
-        result = run_place(cfg, out, show_progress=True, workers=workers_from_cli(workers, ray))
+        from rangebench.runio import disk_full_is_one_line, runs_root
+
+        with disk_full_is_one_line(out or runs_root()):
+            result = run_place(cfg, out, show_progress=True, workers=workers_from_cli(workers, ray))
         emit(result, as_json, _print_text)

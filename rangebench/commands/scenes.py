@@ -59,8 +59,12 @@ def render_cmd(name: str = typer.Argument(..., help="Scene name (scenes/NAME.yam
         if frames is not None:
             raise RangebenchError("give --frames or --sequences, not both")
         frames = sequences * cfg.sequence_length
-    foot = open_scene(cfg, size=wh, frames=frames, force=force, root=out, progress=True,
-                      workers=workers_from_cli(workers, ray))
+    from rangebench.runio import disk_full_is_one_line
+    from rangebench.scenes.footage import footage_root
+
+    with disk_full_is_one_line(out or footage_root(), resumes=False):
+        foot = open_scene(cfg, size=wh, frames=frames, force=force, root=out, progress=True,
+                          workers=workers_from_cli(workers, ray))
     res = foot.info()
     res["timings"] = foot.meta.get("timings", {})
     res["cached"] = not foot.rendered_now

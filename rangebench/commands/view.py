@@ -55,6 +55,8 @@ def register(app: typer.Typer) -> None:
         rrd = run if run.suffix == ".rrd" else run / "run.rrd"
         if not rrd.exists():
             raise RangebenchError(f"{rrd}: recording not found (run `rangebench eval --run {run}` first)")
+        if rrd.stat().st_size == 0:
+            raise RangebenchError(f"{rrd}: empty recording (0 bytes): the run that wrote it did not finish; rerun it")
         if check:
             ok, text = verify_rrd(rrd)
             if not ok:

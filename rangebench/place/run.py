@@ -57,12 +57,12 @@ def _resolve_folder(cfg: PlaceConfig, scene_name: str, out_dir) -> Path:
 def _check_resumable(folder: Path, cfg: PlaceConfig) -> None:
     state = folder / SEGMENTS / "run.json"
     if state.exists():
-        prev = json.loads(state.read_text())
+        prev = runio.read_json_doc(state, "resume state of an unfinished run")
         if prev.get("fingerprint") != cfg.fingerprint():
             raise RangebenchError(f"{folder}: holds an unfinished run with other options; "
                                   f"rerun with the same options, choose another --out, or delete the folder")
     elif (folder / rf.MANIFEST).exists():
-        prev = rf.read_json(folder / rf.MANIFEST, "run manifest")
+        prev = rf.read_json(folder / rf.MANIFEST, "run manifest", dict)
         if prev.get("config_fingerprint") not in (None, cfg.fingerprint()):
             raise RangebenchError(f"{folder}: holds a finished run with other options; choose another --out "
                                   f"or delete the folder")
@@ -73,7 +73,7 @@ def _finished_summary(folder: Path, cfg: PlaceConfig) -> dict | None:
     m = folder / rf.MANIFEST
     if (folder / SEGMENTS).exists() or not m.exists():
         return None
-    prev = rf.read_json(m, "run manifest")
+    prev = rf.read_json(m, "run manifest", dict)
     if prev.get("config_fingerprint") != cfg.fingerprint() or "summary" not in prev:
         return None
     if not all((folder / f).exists() for f in ("composite.mp4", rf.GROUND_TRUTH, rf.PLACEMENTS)):
@@ -94,6 +94,8 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
     the jobs as units of work (``place.shard``), with the same result.
     """
     t0 = time.perf_counter()
+    if out_dir:  # a folder that cannot be resumed is refused before footage is rendered
+        _check_resumable(Path(out_dir), cfg)
     if scene is None:
         from rangebench.scenes import load_scene_config, open_scene
 

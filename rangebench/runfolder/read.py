@@ -3,7 +3,6 @@ readers of its single files."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,14 +55,11 @@ class RunFolder:
         raise RangebenchError(f"{self.path}: frame {frame} is in no clip of the run")
 
 
-def read_json(path: Path, what: str):
-    """JSON from a run file; one clear line when it is missing or broken."""
-    if not path.exists():
-        raise file_error(path, f"{what} not found")
-    try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise file_error(path, f"{what} is not valid JSON ({e})") from None
+def read_json(path: Path, what: str, kind: type | None = None):
+    """JSON from a run file; one clear line when it is missing, broken or not a ``kind``."""
+    from rangebench.runio import read_json_doc
+
+    return read_json_doc(path, what, kind)
 
 
 def _load_gt(path: Path) -> GroundTruthSet:
@@ -87,7 +83,7 @@ def load_run(path: str | Path) -> RunFolder:
     path = Path(path)
     if not path.is_dir():
         raise file_error(path, "run folder not found")
-    man = read_json(path / MANIFEST, "run manifest")
+    man = read_json(path / MANIFEST, "run manifest", dict)
     protocol = man.get("protocol", "park")
     known = protocols.names()
     if protocol not in known:

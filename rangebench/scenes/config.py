@@ -14,6 +14,7 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
+from rangebench.camera import MAX_FRAME_SIDE_PX
 from rangebench.env import PROJECT_ROOT
 from rangebench.errors import file_error
 from rangebench.types import CameraModel
@@ -30,8 +31,8 @@ class CameraConfig(_Strict):
 
     For user footage the size may be left out; it is read from the clip."""
 
-    width_px: int | None = Field(default=None, gt=0)
-    height_px: int | None = Field(default=None, gt=0)
+    width_px: int | None = Field(default=None, gt=0, le=MAX_FRAME_SIDE_PX)  # up to 8K
+    height_px: int | None = Field(default=None, gt=0, le=MAX_FRAME_SIDE_PX)
     hfov_deg: float | None = Field(default=None, gt=0, lt=180)
     dfov_deg: float | None = Field(default=None, gt=0, lt=180)
     fx: float | None = Field(default=None, gt=0)
@@ -173,7 +174,14 @@ class SceneConfig(_Strict):
     """One scene. ``kind: procedural`` renders its own footage; ``kind: user`` points at a
     real clip with telemetry."""
 
-    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    name: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.-]+$")
+
+    @field_validator("name")
+    @classmethod
+    def _no_path(cls, v: str) -> str:
+        if v.startswith("."):  # '.', '..' would put the footage folder outside --out
+            raise ValueError("a folder name that does not start with '.' (a scene name is no path)")
+        return v
     description: str = ""
     kind: Literal["procedural", "user"] = "procedural"
     camera: CameraConfig

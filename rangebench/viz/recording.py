@@ -361,10 +361,14 @@ def open_recording(path: str | Path | None = None, *, spawn: bool = False, name:
 
 class _FileRecording(Recording):
     def close(self) -> None:
-        super().close()
         import os
 
         tmp = self.path.with_name(self.path.name + ".partial")
+        try:
+            super().close()
+        except RuntimeError as e:  # rerun's file-writer thread stopped (e.g. the disk filled up)
+            self.abort()
+            raise _writer_error(tmp, e) from None
         os.replace(tmp, self.path)
 
     def abort(self) -> None:
@@ -372,6 +376,21 @@ class _FileRecording(Recording):
             self.stream.disconnect()
         finally:
             self.path.with_name(self.path.name + ".partial").unlink(missing_ok=True)
+
+
+def _writer_error(tmp: Path, e: Exception) -> Exception:
+    """What stopped rerun's file writer: "no space left" when the disk is (nearly) full,
+    which rerun itself does not say."""
+    import errno
+    import shutil
+
+    try:
+        free = shutil.disk_usage(tmp.parent).free
+    except OSError:
+        free = None
+    if free is not None and free < 1 << 20:
+        return OSError(errno.ENOSPC, "No space left on device", str(tmp.with_name(tmp.name.removesuffix(".partial"))))
+    return RangebenchError(f"{tmp.with_name(tmp.name.removesuffix('.partial'))}: the Rerun file writer failed ({e})")
 
 
 # ------------------------------------------------------------------------- reading back
@@ -384,8 +403,14 @@ def read_entities(path: str | Path) -> dict[str, dict]:
     path = Path(path)
     if not path.exists():
         raise file_error(path, "recording not found")
+    if path.stat().st_size == 0:
+        raise file_error(path, "empty recording (0 bytes): the run that wrote it did not finish; rerun it")
     out: dict[str, dict] = {}
-    for chunk in RrdReader(path).stream():
+    try:
+        chunks = list(RrdReader(path).stream())
+    except (RuntimeError, OSError, ValueError) as e:
+        raise file_error(path, f"not a readable Rerun recording ({str(e).splitlines()[0][:200]})") from None
+    for chunk in chunks:
         e = out.setdefault(chunk.entity_path, {"rows": 0, "static": False, "timelines": set()})
         e["rows"] += chunk.num_rows
         e["static"] = e["static"] or chunk.is_static

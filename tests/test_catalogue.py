@@ -1,0 +1,252 @@
+"""The bad-input catalogue of issue 17 as tests: each case runs the real CLI on one bad
+input or fault and asserts the exit code, ONE line on stderr naming the file or field
+and what is wrong, and that nothing written before (a run folder, earlier eval outputs,
+the input itself) changed. ``docs/reliability.md`` lists every case with its message."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import pytest
+
+from tests.conftest import run_cli
+
+sys.path.insert(0, str(Path(__file__).parent))
+from evalscene import build_run  # noqa: E402
+
+BINS = "0,5,10,20,30,inf"
+
+
+def snapshot(root: Path) -> dict[str, str]:
+    """SHA-256 of every file under ``root`` (relative path -> digest)."""
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def evaluated_run(tmp_path_factory):
+    """A tiny real run folder, evaluated once (its outputs are the 'earlier outputs')."""
+    run = tmp_path_factory.mktemp("catalogue") / "run"
+    build_run(run, n_frames=3)
+    r = run_cli("eval", "--run", run, "--bins", BINS, "--no-full-frame", "--no-rerun", "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    return run
+
+
+def _tlog(d: Path) -> Path:
+    from rangebench.telemetry import write_tlog
+    from rangebench.types import TelemetrySample
+
+    return write_tlog(d / "f.tlog", [TelemetrySample(t_s=0.1 * i, lat_deg=47.0, lon_deg=8.0, rel_alt_m=30.0)
+                                     for i in range(10)])
+
+
+def _hostile_tlog(d: Path) -> Path:
+    from tests.test_telemetry_hostile import with_fields
+
+    p = _tlog(d)
+    p.write_bytes(with_fields(p.read_bytes(), [("GLOBAL_POSITION_INT", k, "lat", 2**31 - 1) for k in range(10)]))
+    return p
+
+
+SRT_OK = ("1\n00:00:00,000 --> 00:00:00,033\nFrameCnt: 1 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n\n"
+          "2\n00:00:00,033 --> 00:00:00,066\nFrameCnt: 2 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n")
+
+
+def _write(path: Path, data) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(data) if isinstance(data, bytes) else path.write_text(data)
+    return path
+
+
+def _scene(d: Path, **edits) -> Path:
+    """The shipped park scene YAML with top-level or camera fields replaced."""
+    import yaml
+
+    from rangebench.env import PROJECT_ROOT
+
+    doc = yaml.safe_load((PROJECT_ROOT / "scenes" / "park.yaml").read_text())
+    for k, v in edits.items():
+        if k.startswith("camera_"):
+            doc["camera"][k[len("camera_"):]] = v
+        else:
+            doc[k] = v
+    return _write(d / "bad.yaml", yaml.safe_dump(doc))
+
+
+@dataclass
+class Case:
+    id: str
+    make: Callable  # (tmp_dir, run_copy) -> CLI args
+    message: str  # regex the one stderr line must match (after 'error: ')
+    code: int = 1
+    needs_run: bool = False
+
+
+def _run_with(run: Path, name: str, data) -> Path:
+    _write(run / name, data)
+    return run
+
+
+CASES = [
+    # --- telemetry
+    Case("tlog-truncated", lambda d, r: ["telemetry", "info", _write(d / "t.tlog", _tlog(d).read_bytes()[:-7])],
+         r"t\.tlog: truncated: the record at byte \d+ of \d+ is cut short"),
+    Case("tlog-garbage", lambda d, r: ["telemetry", "info", _write(d / "t.tlog", "time,lat\n0,47\n" * 40)],
+         r"t\.tlog: not a MAVLink telemetry log \(\.tlog\)"),
+    Case("tlog-empty", lambda d, r: ["telemetry", "info", _write(d / "t.tlog", b"")], r"t\.tlog: empty file"),
+    Case("tlog-all-positions-hostile", lambda d, r: ["telemetry", "info", _hostile_tlog(d)],
+         r"f\.tlog: no usable position: 10 message\(s\) had impossible values and were skipped \(first: "
+         r"GLOBAL_POSITION_INT\.lat = 214\.7483647 at t=0\.000 s\)"),
+    Case("tlog-time-offset-inf", lambda d, r: ["telemetry", "info", _tlog(d), "--time-offset-s", "inf"],
+         r"f\.tlog: time offset: expected a finite number of seconds, got inf"),
+    Case("srt-no-time-line", lambda d, r: ["telemetry", "info", _write(d / "a.SRT", "1\nno time\n")],
+         r"a\.SRT: subtitle 1: no 'HH:MM:SS,mmm --> HH:MM:SS,mmm' time line"),
+    Case("srt-no-position", lambda d, r: ["telemetry", "info", _write(d / "a.SRT", "1\n00:00:00,000 --> 00:00:01,000\n"
+                                                                      "[rel_alt: 3]\n")],
+         r"a\.SRT: subtitle 1 \(t=0\.000 s\): no latitude/longitude"),
+    Case("srt-framecnt-1e999-everywhere", lambda d, r: ["telemetry", "info",
+                                                         _write(d / "a.SRT", SRT_OK.replace("FrameCnt: 1", "FrameCnt: 1e999")
+                                                                .replace("FrameCnt: 2", "FrameCnt: 2e999"))],
+         r"a\.SRT: no usable subtitles: all 2 had impossible values \(first: subtitle 1\.framecnt = inf at t=0\.000 s\)"),
+    Case("srt-not-utf8", lambda d, r: ["telemetry", "info", _write(d / "a.SRT", b"\xff\xfe\x00\x01-->")],
+         r"a\.SRT: not a text subtitle file"),
+    # --- scene configs
+    Case("scene-name-dotdot", lambda d, r: ["scenes", "info", _scene(d, name="..")],
+         r"bad\.yaml: name: expected a folder name that does not start with '\.' \(a scene name is no path\), got '\.\.'"),
+    Case("scene-name-slash", lambda d, r: ["scenes", "info", _scene(d, name="a/../../x")],
+         r"bad\.yaml: name: expected string should match pattern"),
+    Case("scene-width-100000", lambda d, r: ["scenes", "info", _scene(d, camera_width_px=100000)],
+         r"bad\.yaml: camera\.width_px: expected input should be less than or equal to 8192, got 100000"),
+    Case("scene-hfov-word", lambda d, r: ["scenes", "info", _scene(d, camera_dfov_deg="wide")],
+         r"bad\.yaml: camera\.dfov_deg: expected input should be a valid number"),
+    Case("scene-unknown-field", lambda d, r: ["scenes", "info", _scene(d, colour="red")],
+         r"bad\.yaml: colour: unknown field"),
+    Case("scene-yaml-broken", lambda d, r: ["scenes", "info", _write(d / "bad.yaml", "name: [unclosed\n")],
+         r"bad\.yaml: not valid YAML"),
+    # --- flags and limits
+    Case("size-100000", lambda d, r: ["scenes", "render", "park", "--size", "100000x100000", "--out", d / "foot"],
+         r"--size: 100000x100000 is larger than 8K \(at most 8192 px a side and 35 Mpx, e\.g\. 7680x4320\)"),
+    Case("size-word", lambda d, r: ["place", "--size", "big", "--out", d / "run"],
+         r"--size: expected WIDTHxHEIGHT such as 3840x2160, got 'big'"),
+    Case("geometry-pitch-up", lambda d, r: ["geometry", "--hfov", "72", "--alt", "40", "--pitch", "45"],
+         r"--pitch: expected a gimbal pitch below the horizon, -90 <= pitch < 0 degrees \(-90 = straight down\), "
+         r"got 45\.0"),
+    Case("geometry-alt-nan", lambda d, r: ["geometry", "--hfov", "72", "--alt", "nan"],
+         r"--alt: expected a height above ground in \(0, 50000\] m, got nan"),
+    Case("bins-million", lambda d, r: ["eval", "--run", r, "--bins", "0.0001m"],
+         r"--bins: '0\.0001m' makes 1000000 bins to 100 m, more than 1000; use a step of at least 0\.1 m", needs_run=True),
+    Case("bins-word", lambda d, r: ["eval", "--run", r, "--bins", "ten"],
+         r"--bins: expected '10m' or comma-separated edges", needs_run=True),
+    Case("place-characters-vs-cutouts", lambda d, r: ["place", "--characters", "3", "--cutouts", "4", "--out", d / "o"],
+         r"--cutouts"),
+    # --- run folders
+    Case("place-out-corrupt-manifest", lambda d, r: ["place", "--scene", "park", "--sequences", "1", "--size",
+                                                     "384x216", "--out", _write(d / "out" / "manifest.json", "{no").parent],
+         r"out/manifest\.json: run manifest is not valid JSON \(.*\); delete or restore the file"),
+    Case("place-out-corrupt-state", lambda d, r: ["place", "--scene", "park", "--sequences", "1", "--size", "384x216",
+                                                  "--out", _write(d / "out" / ".segments" / "run.json", "[").parent.parent],
+         r"out/\.segments/run\.json: resume state of an unfinished run is not valid JSON"),
+    Case("place-out-manifest-list", lambda d, r: ["place", "--scene", "park", "--sequences", "1", "--size", "384x216",
+                                                  "--out", _write(d / "out" / "manifest.json", "[1, 2]").parent],
+         r"out/manifest\.json: run manifest: expected a JSON object, got a list"),
+    Case("eval-manifest-list", lambda d, r: ["eval", "--run", _run_with(r, "manifest.json", "[]")],
+         r"run/manifest\.json: run manifest: expected a JSON object, got a list", needs_run=True),
+    Case("eval-gt-broken", lambda d, r: ["eval", "--run", _run_with(r, "ground_truth.json", "{x")],
+         r"run/ground_truth\.json: ground truth is not valid JSON", needs_run=True),
+    Case("eval-video-garbage", lambda d, r: ["eval", "--run", _run_with(r, "composite.mp4", b"\x00junk" * 100)],
+         r"run/composite\.mp4: ", needs_run=True),
+    Case("eval-no-run", lambda d, r: ["eval", "--run", d / "nothere"], r"nothere: run folder not found"),
+    Case("view-rrd-zero-bytes", lambda d, r: ["view", _write(d / "v" / "run.rrd", b"").parent, "--check"],
+         r"v/run\.rrd: empty recording \(0 bytes\): the run that wrote it did not finish; rerun it"),
+    Case("view-rrd-garbage", lambda d, r: ["view", _write(d / "v" / "run.rrd", b"RRF0" + b"\x01" * 64).parent, "--check"],
+         r"v/run\.rrd: rerun rrd verify failed"),
+    # --- models
+    Case("model-missing", lambda d, r: ["eval", "--run", r, "--model", d / "nothere.pt"],
+         r"nothere\.pt", needs_run=True),
+    Case("model-not-a-model", lambda d, r: ["eval", "--run", r, "--model", _write(d / "m.pt", b"not a model"),
+                                            "--backend", "torch"],
+         r"m\.pt", needs_run=True),
+]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_catalogue_case(case: Case, tmp_path, request):
+    run = None
+    if case.needs_run:
+        run = tmp_path / "run"
+        shutil.copytree(request.getfixturevalue("evaluated_run"), run)
+    args = case.make(tmp_path, run)
+    before = snapshot(tmp_path)
+    r = run_cli(*args, timeout=300)
+    assert r.returncode == case.code, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("error: ") and re.search(case.message, lines[0]), lines[0]
+    assert "Traceback" not in r.stderr and r.stdout == ""
+    assert snapshot(tmp_path) == before  # nothing written before (nor the input) changed
+    if os.environ.get("CATALOGUE_MESSAGES"):  # collect the lines for docs/reliability.md
+        with open(os.environ["CATALOGUE_MESSAGES"], "a") as f:
+            f.write(json.dumps({"id": case.id, "code": r.returncode, "line": lines[0].replace(str(tmp_path), "...")})
+                    + "\n")
+
+
+def test_messages_are_listed_in_the_docs():
+    """docs/reliability.md lists every catalogue case by id."""
+    from rangebench.env import PROJECT_ROOT
+
+    text = (PROJECT_ROOT / "docs" / "reliability.md").read_text()
+    missing = [c.id for c in CASES if f"`{c.id}`" not in text]
+    assert not missing, missing
+
+
+def _can_mount_tmpfs() -> str | None:
+    """None when this process may mount a tmpfs (root), else why not."""
+    if os.geteuid() != 0:
+        return "needs root to mount a small tmpfs"
+    if not shutil.which("mount"):
+        return "no mount command"
+    return None
+
+
+@pytest.mark.skipif(_can_mount_tmpfs() is not None, reason=str(_can_mount_tmpfs()))
+def test_disk_full_is_one_line_and_resumes(tmp_path, monkeypatch):
+    """`place` onto a 100 KiB tmpfs: one line naming the folder, no half-written file; the
+    same command on a disk with space resumes and gives the same run as an undisturbed one."""
+    import subprocess
+
+    from tests.test_place import TINY_PARK
+
+    (tmp_path / "tinypark.yaml").write_text(TINY_PARK)
+    monkeypatch.setenv("RANGEBENCH_FOOTAGE", str(tmp_path / "footage"))
+    args = ["place", "--scene", tmp_path / "tinypark.yaml", "--size", "384x216", "--sequences", "1",
+            "--characters", "2", "--cutouts", "0", "--body", "mannequin"]
+    full = tmp_path / "full"
+    assert run_cli(*args, "--out", full, "--json", timeout=300).returncode == 0
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=100k", "tmpfs", str(mnt)], check=True)
+    try:
+        r = run_cli(*args, "--out", mnt / "run", "--json", timeout=300)
+        assert r.returncode == 1 and r.stdout == "" and "Traceback" not in r.stderr
+        last = r.stderr.strip().splitlines()[-1]
+        assert last.startswith(f"error: {mnt / 'run'}: disk full (no space left on the device")
+        assert last.endswith("free space and rerun the same command: it resumes where it stopped")
+        assert not [p for p in (mnt / "run").rglob("*") if p.name.endswith(".partial")]
+        assert not (mnt / "run" / "manifest.json").exists()  # not marked complete
+        shutil.copytree(mnt / "run", tmp_path / "resumed")
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+    r = run_cli(*args, "--out", tmp_path / "resumed", "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    for f in ("ground_truth.json", "composite.mp4", "placements.json"):
+        assert (tmp_path / "resumed" / f).read_bytes() == (full / f).read_bytes(), f
+    assert not (tmp_path / "resumed" / ".segments").exists()
