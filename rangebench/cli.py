@@ -28,9 +28,18 @@ for _name in COMMAND_MODULES:
 
 
 @app.callback()
-def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging.")):
+def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+          trust_model_code: bool = typer.Option(False, "--trust-model-code",
+                                                help="Let user model files (.pt pose or segmentation models) run "
+                                                     "code when they load; only for files you trust.")):
     logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    if trust_model_code:
+        import os
+
+        from rangebench.detect.weights import TRUST_ENV
+
+        os.environ[TRUST_ENV] = "1"
     configure_output()
 
 

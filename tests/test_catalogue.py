@@ -57,6 +57,42 @@ def _hostile_tlog(d: Path) -> Path:
     return p
 
 
+def _manifest_with(run: Path, **fields) -> Path:
+    man = json.loads((run / "manifest.json").read_text())
+    (run / "manifest.json").write_text(json.dumps(dict(man, **fields)))
+    return run
+
+
+def _reencoded(run: Path, codec: str) -> Path:
+    """The run's composite re-encoded with another codec (same frames)."""
+    import av
+
+    from rangebench.video import iter_frames
+
+    frames = [f for _, f in iter_frames(run / "composite.mp4")]
+    tmp = run / "re.mp4"
+    with av.open(str(tmp), "w") as c:
+        s = c.add_stream(codec, rate=30)
+        s.width, s.height, s.pix_fmt = frames[0].shape[1], frames[0].shape[0], "yuv420p"
+        for f in frames:
+            for p in s.encode(av.VideoFrame.from_ndarray(f, format="rgb24")):
+                c.mux(p)
+        for p in s.encode():
+            c.mux(p)
+    tmp.replace(run / "composite.mp4")
+    return run
+
+
+def _evil_pt(d: Path) -> Path:
+    """A .pt whose pickle would create ``d/CODE_RAN`` (the snapshot check sees it)."""
+    import torch
+
+    from tests.test_model_safety import _Payload
+
+    torch.save({"model": _Payload(d / "CODE_RAN")}, d / "evil-pose.pt")
+    return d / "evil-pose.pt"
+
+
 SRT_OK = ("1\n00:00:00,000 --> 00:00:00,033\nFrameCnt: 1 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n\n"
           "2\n00:00:00,033 --> 00:00:00,066\nFrameCnt: 2 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n")
 
@@ -164,6 +200,12 @@ CASES = [
          r"run/ground_truth\.json: ground truth is not valid JSON", needs_run=True),
     Case("eval-video-garbage", lambda d, r: ["eval", "--run", _run_with(r, "composite.mp4", b"\x00junk" * 100)],
          r"run/composite\.mp4: ", needs_run=True),
+    Case("eval-video-shorter-than-run", lambda d, r: ["eval", "--run", _manifest_with(r, n_frames=6)],
+         r"run/composite\.mp4: the video has 3 frames but the run has 6 \(manifest\.json n_frames\): the composite "
+         r"is cut short or from another run", needs_run=True),
+    Case("eval-video-mpeg4", lambda d, r: ["eval", "--run", _reencoded(r, "mpeg4")],
+         r"run/composite\.mp4: is mpeg4 video, which run\.rrd cannot hold \(Rerun plays H\.264 or AV1\): re-encode "
+         r"it as H\.264 or pass --no-rerun", needs_run=True),
     Case("eval-no-run", lambda d, r: ["eval", "--run", d / "nothere"], r"nothere: run folder not found"),
     Case("view-rrd-zero-bytes", lambda d, r: ["view", _write(d / "v" / "run.rrd", b"").parent, "--check"],
          r"v/run\.rrd: empty recording \(0 bytes\): the run that wrote it did not finish; rerun it"),
@@ -172,6 +214,11 @@ CASES = [
     # --- models
     Case("model-missing", lambda d, r: ["eval", "--run", r, "--model", d / "nothere.pt"],
          r"nothere\.pt", needs_run=True),
+    Case("model-runs-code", lambda d, r: ["eval", "--run", r, "--model", _evil_pt(d), "--backend", "torch"],
+         r"evil-pose\.pt: this pose model file needs code to load \(posix\.system\), which could run anything; "
+         r"refused\. Rerun with --trust-model-code", needs_run=True),
+    Case("model-runs-code-openvino", lambda d, r: ["eval", "--run", r, "--model", _evil_pt(d)],
+         r"evil-pose\.pt: this pose model file needs code to load", needs_run=True),
     Case("model-not-a-model", lambda d, r: ["eval", "--run", r, "--model", _write(d / "m.pt", b"not a model"),
                                             "--backend", "torch"],
          r"m\.pt", needs_run=True),
@@ -217,6 +264,7 @@ def _can_mount_tmpfs() -> str | None:
     return None
 
 
+@pytest.mark.slow  # once (of ~20 runs) the CLI did not return within 300 s under a loaded full suite
 @pytest.mark.skipif(_can_mount_tmpfs() is not None, reason=str(_can_mount_tmpfs()))
 def test_disk_full_is_one_line_and_resumes(tmp_path, monkeypatch):
     """`place` onto a 100 KiB tmpfs: one line naming the folder, no half-written file; the

@@ -152,7 +152,7 @@ def test_missing_or_wrong_model_is_one_clear_error(tmp_path):
         load_detector(DetectorConfig(model=str(junk)))
     broken = tmp_path / "broken.pt"
     broken.write_bytes(b"not a torch file")
-    with pytest.raises(RangebenchError, match="broken.pt: could not load"):
+    with pytest.raises(RangebenchError, match="broken.pt: not a loadable pose model checkpoint"):
         load_detector(DetectorConfig(model=str(broken)))
     with pytest.raises(RangebenchError, match="backend: expected one of"):
         DetectorConfig(backend="tensorrt")

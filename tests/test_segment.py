@@ -30,7 +30,7 @@ def test_errors_name_the_file(tmp_path):
         SegmentationModel(tmp_path / "missing-seg.pt")
     bad = tmp_path / "corrupt-seg.pt"
     bad.write_bytes(b"not a checkpoint")
-    with pytest.raises(RangebenchError, match="corrupt-seg.pt: not a loadable ultralytics model"):
+    with pytest.raises(RangebenchError, match="corrupt-seg.pt: not a loadable segmentation model checkpoint"):
         SegmentationModel(bad)
     with pytest.raises(RangebenchError, match="is a pose model, not a segmentation model"):
         SegmentationModel(default_weights())

@@ -154,6 +154,9 @@ def register(app: typer.Typer) -> None:
         no_cache: bool = typer.Option(False, "--no-cache", help="Sweep again even if detections.json matches."),
         seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
         workers: int = WORKERS_OPTION, ray: str = RAY_OPTION,
+        trust_model_code: bool = typer.Option(False, "--trust-model-code",
+                                              help="Load a .pt model even if unpickling it runs code (only for "
+                                                   "files you trust; see docs/reliability.md)."),
         as_json: bool = JSON_OPTION,
     ):
         """Match detections to ground truth, bin by distance, write metrics, figure and run.rrd."""
@@ -168,7 +171,8 @@ def register(app: typer.Typer) -> None:
             tiles = TileConfig(tile_px=tile, overlap_px=overlap, full_frame=full_frame)
         except ValueError as e:
             raise RangebenchError(f"--tile/--overlap: {e}") from None
-        det = DetectorConfig(model=model, backend=backend, imgsz=imgsz, conf=conf, batch=batch)
+        det = DetectorConfig(model=model, backend=backend, imgsz=imgsz, conf=conf, batch=batch,
+                             trust_model_code=trust_model_code)
         opts = EvalOptions(run=Path(run), bins=bins, detector=det, tiles=tiles,
                            tiling=tiling_config(tiling, adaptive_goal, max_range_m), stride=stride, protocol=protocol,
                            intent_model=intent_model, intent=intent, rerun=not no_rerun, seed=seed,

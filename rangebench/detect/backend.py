@@ -23,6 +23,7 @@ import numpy as np
 from rangebench.env import cache_dir
 from rangebench.errors import RangebenchError, field_error
 from rangebench.runio import file_sha256
+from rangebench.detect.weights import check_no_code, safe_checkpoint, trust_from_env
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
@@ -49,7 +50,8 @@ class DetectorConfig:
     always run f32. ``threads``: torch CPU threads; ``None`` takes ``OMP_NUM_THREADS``
     when the user set it, else 1 (ultralytics' own default, and on a shared CPU two
     OpenMP threads were 5-15x slower than one here); OpenVINO and ONNX Runtime manage
-    their own threads.
+    their own threads. ``trust_model_code``: load a ``.pt`` even when it needs code to
+    unpickle (refused otherwise; ``detect/weights.py``).
     """
 
     model: str | None = None
@@ -61,6 +63,7 @@ class DetectorConfig:
     device: str = "cpu"
     precision: str = "auto"
     threads: int | None = None
+    trust_model_code: bool = False  # load a .pt that needs code (see detect/weights.py)
 
     def __post_init__(self):
         if self.threads is not None and int(self.threads) < 1:
@@ -124,7 +127,7 @@ def _one_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {text[:200]}"
 
 
-def exported_model(weights: Path, backend: str, imgsz: int) -> Path:
+def exported_model(weights: Path, backend: str, imgsz: int, trust_model_code: bool = False) -> Path:
     """Path of ``weights`` exported to ``backend`` at ``imgsz``, exporting it once.
 
     Exports live in ``<cache>/models/<sha256[:16]>-<imgsz>/`` (the weights may sit in a
@@ -143,6 +146,8 @@ def exported_model(weights: Path, backend: str, imgsz: int) -> Path:
     tmp.mkdir(parents=True)
     try:
         shutil.copyfile(weights, tmp / weights.name)
+        if not (trust_model_code or trust_from_env()):
+            check_no_code(tmp / weights.name, "pose model", shown_as=weights)  # the copy is what ultralytics unpickles
         from ultralytics import YOLO
 
         try:
@@ -383,16 +388,18 @@ def load_detector(cfg: DetectorConfig | None = None) -> PoseDetector:
     cfg = cfg or DetectorConfig()
     weights = resolve_model(cfg.model)
     fmt = model_format(weights)
-    path = weights
+    path = load_path = weights
     if fmt == "torch" and cfg.backend != "torch":
-        path = exported_model(weights, cfg.backend, cfg.imgsz)
+        path = load_path = exported_model(weights, cfg.backend, cfg.imgsz, cfg.trust_model_code)
+    elif fmt == "torch":  # ultralytics unpickles a checked copy (same bytes), never the file itself
+        load_path = safe_checkpoint(weights, trust_code=cfg.trust_model_code, what="pose model")
     elif fmt != "torch" and fmt != cfg.backend:
         log.warning("%s is a %s model; running it on %s (backend %r ignored)", weights, fmt, fmt, cfg.backend)
     import torch
     from ultralytics.nn.autobackend import AutoBackend
 
     try:
-        backend = AutoBackend(str(path), device=torch.device(cfg.device), fp16=False, fuse=True, verbose=False)
+        backend = AutoBackend(str(load_path), device=torch.device(cfg.device), fp16=False, fuse=True, verbose=False)
         backend.eval()
     except RangebenchError:
         raise

@@ -21,14 +21,17 @@ class SegmentationModel:
     image's resolution, class ids (n,) int), largest instance first.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, trust_model_code: bool = False):
+        from rangebench.detect.weights import safe_checkpoint
+
         path = Path(path)
         if not path.exists():
             raise file_error(path, "segmentation model weights not found")
+        checked = safe_checkpoint(path, trust_code=trust_model_code, what="segmentation model")
         from ultralytics import YOLO
 
         try:
-            self._model = YOLO(str(path))
+            self._model = YOLO(str(checked))
         except Exception as e:  # a corrupt or non-ultralytics file
             raise file_error(path, f"not a loadable ultralytics model ({e.__class__.__name__}: {e})") from None
         task = getattr(self._model, "task", None)

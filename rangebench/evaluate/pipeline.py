@@ -10,6 +10,7 @@ import hashlib
 import json
 import logging
 import math
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
@@ -33,6 +34,7 @@ from rangebench.runfolder import (
     read_json,
     to_coco_results,
 )
+from rangebench.runfolder.commit import commit, new_staging
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
@@ -116,7 +118,8 @@ def detector_key(det_cfg, tile_cfg, stride: int, run: RunFolder, tiling=None) ->
     weights = resolve_model(det_cfg.model)
     sha = runio.file_sha256(weights) if weights.is_file() else "dir:" + hashlib.sha256(
         b"".join(p.read_bytes() for p in sorted(weights.glob("*")) if p.is_file())).hexdigest()
-    key = {"model": str(weights), "model_sha256": sha, "detector": asdict(det_cfg), "tiles": asdict(tile_cfg),
+    detector = {k: v for k, v in asdict(det_cfg).items() if k != "trust_model_code"}  # not what detections depend on
+    key = {"model": str(weights), "model_sha256": sha, "detector": detector, "tiles": asdict(tile_cfg),
            "stride": int(stride), "n_frames": run.n_frames,
            "videos": [{"file": c.path.name, "size": c.path.stat().st_size} for c in run.clips]}
     if tiling is not None:
@@ -295,6 +298,7 @@ def run_eval(opts: EvalOptions) -> dict:
     det_cfg, tile_cfg = opts.detector or DetectorConfig(), opts.tiles or TileConfig()
     edges = parse_bins(opts.bins)
     run = load_run(opts.run)
+    rf.check_videos(run, for_rerun=opts.rerun)  # before any sweeping: the video holds every frame and decodes
     protocol = protocols.get(opts.protocol or run.protocol)
     protocol.check_run(run)
     frames = list(range(0, run.n_frames, int(opts.stride)))
@@ -309,7 +313,8 @@ def run_eval(opts: EvalOptions) -> dict:
         clock.lap("sweep_s")
     tracked = protocol.track(run, dets, int(opts.stride), cached)
     clock.lap("track_s")
-    results, tracked.dets, tracker = _store(run, tracked, key, frames, cached)
+    out = new_staging(run.path)  # every output is written here first, then committed together
+    results, tracked.dets, tracker = _store(run, out, tracked, key, frames, cached)
     clock.lap("detections_io_s")
     scored = protocol.rows(run, tracked, frames, opts.iou_min)
     scored.tracks_doc = {"tracker": tracker, **scored.tracks_doc}
@@ -322,21 +327,32 @@ def run_eval(opts: EvalOptions) -> dict:
                      intent_note, edges, table, summary)
     if tiler is not None:  # uniform runs keep today's metrics.json exactly
         result["tiling"] = _tiling_summary(tiler, frames)
-    _write_outputs(run, opts, result, scored, tracked.dets, frames, table, summary, det_cfg, tile_cfg, clock, tiler)
-    _write_manifest(run, opts, key, tracker, intent_note, cached, det_cfg, tile_cfg, result, scale)
+    _write_outputs(run, out, opts, result, scored, tracked.dets, frames, table, summary, det_cfg, tile_cfg, clock,
+                   tiler)
+    _write_manifest(out, opts, key, tracker, intent_note, cached, det_cfg, tile_cfg, result, scale)
+    commit(run.path, out, EVAL_MANIFEST)
+    from rangebench.evaluate.shard import clear_units
+
+    clear_units(run.path)  # the sweep's unit files, kept until the committed detections.json holds them
     return result
 
 
 def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], key: dict, tiler=None):
     """The tiled sweep of the evaluated frames (``tiler``: adaptive layouts), on parallel
-    workers when given (``evaluate.shard``); returns (detections, per-unit timings or None)."""
-    if opts.workers is not None and opts.workers.parallel:
-        from rangebench.evaluate.shard import sweep_sharded
+    workers when given (``evaluate.shard``), serially in the same unit files (a killed
+    eval resumes; adaptive layouts sweep in one pass without them); returns
+    (detections, per-unit timings or None)."""
+    from rangebench.evaluate.shard import cached_detector, sweep_serial, sweep_sharded
 
+    if opts.workers is not None and opts.workers.parallel:
         if tiler is not None:
             raise RangebenchError("--tiling adaptive runs in one process for now; leave out --workers")
+        cached_detector(det_cfg)  # a model that does not load is one line before any unit runs
         return sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress)
-    return _sweep(run, det_cfg, tile_cfg, frames, opts.progress, tiler), None
+    if tiler is not None:
+        return _sweep(run, det_cfg, tile_cfg, frames, opts.progress, tiler), None
+    cached_detector(det_cfg)
+    return sweep_serial(run, det_cfg, tile_cfg, frames, key, opts.progress), None
 
 
 class _Clock:
@@ -355,7 +371,7 @@ class _Clock:
         return {k: round(v, 3) for k, v in {**self.laps, "total_s": time.perf_counter() - self.t0}.items()}
 
 
-def _store(run: RunFolder, tracked: Tracked, key: dict, frames: list[int], cached: bool):
+def _store(run: RunFolder, out: Path, tracked: Tracked, key: dict, frames: list[int], cached: bool):
     """COCO rows of the tracked detections; fresh ones are stored and read back, so that
     metrics come from the stored (rounded) values and a re-bin from the cache gives
     exactly the numbers of this run. Returns (rows, detections, tracker)."""
@@ -365,11 +381,9 @@ def _store(run: RunFolder, tracked: Tracked, key: dict, frames: list[int], cache
     results = detections_to_coco(tracked.dets)
     if cached:
         progress.message(f"reusing {run.path / DETECTIONS} (same model, backend, tiles and stride)")
+        shutil.copyfile(run.path / DETECTIONS, out / DETECTIONS)
         return results, tracked.dets, tracker
-    store_detections(run.path, results, key, tracker)
-    from rangebench.evaluate.shard import clear_units
-
-    clear_units(run.path)  # a sharded sweep's unit files, kept until detections.json is stored
+    store_detections(out, results, key, tracker)
     return results, detections_from_coco(results, frames), tracker
 
 
@@ -396,15 +410,16 @@ def _result(run, protocol: str, opts, det_cfg, tile_cfg, key, frames, results, s
     }
 
 
-def _write_outputs(run, opts, result, scored: Scored, dets, frames, table, summary, det_cfg, tile_cfg,
+def _write_outputs(run, out: Path, opts, result, scored: Scored, dets, frames, table, summary, det_cfg, tile_cfg,
                    clock: _Clock, tiler=None) -> None:
-    """tracks.json, figure.png, run.rrd, then metrics.csv/json with the timings and outputs."""
+    """tracks.json, figure.png, run.rrd, then metrics.csv/json with the timings and
+    outputs, into ``out`` (the staging folder)."""
     from rangebench.viz.figures import park_figure
 
-    rf.write_tracks(run.path, scored.tracks_doc)
+    rf.write_tracks(out, scored.tracks_doc)
     stride = int(opts.stride)
     crossing = {s: v["drop_below_range_m"] for s, v in summary["series"].items()}
-    park_figure(run.path / "figure.png", _plain(table),
+    park_figure(out / "figure.png", _plain(table),
                 title=f"{run.path.name}: {result['protocol']}, {Path(result['model']).name} ({det_cfg.backend}), "
                       + (f"tiles {tile_cfg.tile_px}px @ {det_cfg.imgsz}" if tiler is None else
                          f"adaptive tiles ({tiler.cfg.goal} goal) @ {det_cfg.imgsz}"),
@@ -415,19 +430,19 @@ def _write_outputs(run, opts, result, scored: Scored, dets, frames, table, summa
     if opts.rerun:
         from rangebench.viz.eval_recording import write_eval_recording
 
-        write_eval_recording(run.path / "run.rrd", run, frames, dets, scored.matches, table, summary,
+        write_eval_recording(out / "run.rrd", run, frames, dets, scored.matches, table, summary,
                              tile_cfg, _summary_text(_plain(result)), opts.progress, rows=scored.rows,
                              layout_of=None if tiler is None else tiler.layout)
         clock.lap("rerun_s")
         outputs.insert(5, "run.rrd")
     result["outputs"] = outputs
     result["timings"] = clock.rounded()
-    rf.write_metrics(run.path, result, scored.rows, table)
+    rf.write_metrics(out, result, scored.rows, table)
 
 
-def _write_manifest(run, opts, key, tracker, intent_note, cached, det_cfg, tile_cfg, result, scale) -> None:
-    rf.write_eval_manifest(run.path, {
-        "detections_cache": {"key": key, "sha256": runio.file_sha256(run.path / DETECTIONS)},
+def _write_manifest(out: Path, opts, key, tracker, intent_note, cached, det_cfg, tile_cfg, result, scale) -> None:
+    rf.write_eval_manifest(out, {
+        "detections_cache": {"key": key, "sha256": runio.file_sha256(out / DETECTIONS)},
         "tracker": tracker, "complete": True,
         "options": {"bins": opts.bins, "stride": int(opts.stride), "protocol": result["protocol"],
                     "iou_min": opts.iou_min, "seed": opts.seed, "n_boot": opts.n_boot,

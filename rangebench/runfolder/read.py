@@ -80,9 +80,12 @@ def load_run(path: str | Path) -> RunFolder:
     """Load a run folder written by ``rangebench place`` (or a test) for ``eval``."""
     from rangebench.video import probe
 
+    from rangebench.runfolder.commit import recover
+
     path = Path(path)
     if not path.is_dir():
         raise file_error(path, "run folder not found")
+    recover(path, discard=False)  # an eval killed while committing its outputs: finish that
     man = read_json(path / MANIFEST, "run manifest", dict)
     protocol = man.get("protocol", "park")
     known = protocols.names()
@@ -167,3 +170,44 @@ def read_metrics_rows(folder: Path) -> list[dict]:
     """The per-character rows of ``metrics.json`` ([] when eval has not run)."""
     path = Path(folder) / METRICS_JSON
     return read_json(path, "metrics").get("rows", []) if path.exists() else []
+
+
+def expected_frames(run: RunFolder) -> tuple[int, str] | None:
+    """How many frames the run says it has and where it says so (manifest ``n_frames``,
+    else the last sequence's ``frame_stop``), or None when it does not say."""
+    n = run.manifest.get("n_frames")
+    if isinstance(n, int) and n > 0:
+        return n, "manifest.json n_frames"
+    stops = [int(s.get("frame_stop", 0)) for s in run.manifest.get("sequences", []) if isinstance(s, dict)]
+    if stops and max(stops) > 0:
+        return max(stops), "manifest.json sequences"
+    return None
+
+
+RERUN_CODECS = ("h264", "av1", "libdav1d", "libaom-av1")  # what Rerun's AssetVideo plays
+
+
+def check_videos(run: RunFolder, for_rerun: bool = False) -> None:
+    """Refuse, in one line naming both numbers, a run whose video(s) hold fewer or more
+    frames than the run, one whose video does not decode, and (``for_rerun``) one whose
+    codec cannot go into a Rerun recording: before any sweeping."""
+    from rangebench.video import probe, read_frame
+
+    exp = expected_frames(run)
+    if exp is not None and exp[0] != run.n_frames:
+        clip = run.clips[0].path if len(run.clips) == 1 else run.path
+        what = "the video has" if len(run.clips) == 1 else f"the {len(run.clips)} videos have"
+        raise file_error(clip, f"{what} {run.n_frames} frames but the run has {exp[0]} ({exp[1]}): the composite "
+                               f"is cut short or from another run; rerun `rangebench place` or restore the video")
+    for c in run.clips:
+        if c.n_frames > 0:
+            try:
+                read_frame(c.path, 0)
+            except RangebenchError as e:
+                raise file_error(c.path, f"cannot be decoded ({str(e).split(': ', 1)[-1]}); "
+                                         f"re-encode it as H.264 (libx264)") from None
+        codec = probe(c.path)["codec"]
+        if for_rerun and codec not in RERUN_CODECS:
+            raise file_error(c.path, f"is {codec} video, which run.rrd cannot hold (Rerun plays H.264 or AV1): "
+                                     f"re-encode it as H.264 or pass --no-rerun")
+
