@@ -78,13 +78,15 @@ def test_killed_after_a_unit_resumes_with_the_same_bytes(reference, tmp_path, mo
     saves.clear()
     monkeypatch.setattr(shard, "save_detections", real_save)
     swept = []
-    real_range = shard.sweep_frame_range
+    from rangebench import detect
 
-    def counting(det_cfg, tile_cfg, clip_path, local_frames, frame_offset, out_path):
-        swept.extend(local_frames)
-        return real_range(det_cfg, tile_cfg, clip_path, local_frames, frame_offset, out_path)
+    real_sweep = detect.sweep_video
 
-    monkeypatch.setattr(shard, "sweep_frame_range", counting)
+    def counting(detector, path, tiles, *, frames, progress):
+        swept.extend(frames)
+        yield from real_sweep(detector, path, tiles, frames=frames, progress=progress)
+
+    monkeypatch.setattr(detect, "sweep_video", counting)
     pipeline.run_eval(_opts(run))
     assert swept == [2, 3, 4, 5]  # frames 0-1 (the first unit) came from its file
     ref = reference / "ref"

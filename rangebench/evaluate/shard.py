@@ -58,23 +58,32 @@ def load_detections(path: Path) -> dict[int, PoseDetections]:
 _detector: dict = {}
 
 
+def cached_detector(det_cfg):
+    """The detector of ``det_cfg`` in this process, loaded once (a serial sweep loads it
+    here before its first unit, so a bad model file is one clear line up front)."""
+    from rangebench.detect import load_detector
+
+    key = repr(det_cfg)
+    if _detector.get("key") != key:
+        _detector.clear()
+        _detector.update(key=key, detector=load_detector(det_cfg))
+    return _detector["detector"]
+
+
 def sweep_frame_range(det_cfg, tile_cfg, clip_path: str, local_frames: list[int], frame_offset: int,
                       out_path: str) -> dict:
     """Worker side: sweep ``local_frames`` of one clip (its own decode, its own detector,
     the worker's thread count) and store their detections under global frame indices."""
-    from rangebench.detect import load_detector, sweep_video
+    from rangebench.detect import sweep_video
     from rangebench.schedule import worker_threads
 
     if det_cfg.threads is None and worker_threads():
         det_cfg = replace(det_cfg, threads=worker_threads())
-    key = repr(det_cfg)
     t0 = time.perf_counter()
-    if _detector.get("key") != key:
-        _detector.clear()
-        _detector.update(key=key, detector=load_detector(det_cfg))
+    detector = cached_detector(det_cfg)
     setup_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    out = {frame_offset + int(i): d for i, d in sweep_video(_detector["detector"], clip_path, tile_cfg,
+    out = {frame_offset + int(i): d for i, d in sweep_video(detector, clip_path, tile_cfg,
                                                             frames=local_frames, progress=False)}
     for f in local_frames:
         out.setdefault(frame_offset + int(f), PoseDetections.empty())
@@ -134,6 +143,48 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
               "units": [{**r.timing(), "setup_s": round(r.value["setup_s"], 3)} for r in results],
               "units_reused": len(units) - len(todo)}
     return dets, record
+
+
+def sweep_serial(run, det_cfg, tile_cfg, frames: list[int], key: dict, show_progress: bool):
+    """The sweep in this process with the unit files of ``sweep_sharded``, so that a
+    killed serial eval resumes too: one decode pass and one progress bar per clip over
+    the frames of the unfinished units; a unit's file is written as soon as the pass has
+    gone beyond its last frame. Returns detections by frame."""
+    from rangebench.detect import sweep_video
+
+    unit_dir = _key_dir(run.path, key)
+    unit_dir.mkdir(parents=True, exist_ok=True)
+    runio.write_json_atomic(unit_dir / "key.json", key)
+    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir)
+    todo = [u for u in units if not Path(u.args[-1]).exists()]
+    for clip in run.clips:
+        mine = [u for u in todo if u.args[2] == str(clip.path)]
+        if not mine:
+            continue
+        pending = iter(mine)
+        unit, acc = next(pending), {}
+
+        def flush():
+            for f in unit.args[3]:
+                acc.setdefault(clip.frame_offset + int(f), PoseDetections.empty())
+            save_detections(Path(unit.args[-1]), acc)
+
+        local = [f for u in mine for f in u.args[3]]
+        for i, d in sweep_video(cached_detector(det_cfg), clip.path, tile_cfg, frames=local, progress=show_progress):
+            while int(i) > unit.args[3][-1]:
+                flush()
+                unit, acc = next(pending), {}
+            acc[clip.frame_offset + int(i)] = d
+        flush()
+        for unit in pending:  # (none: every frame of a unit is yielded)
+            acc = {}
+            flush()
+    dets: dict[int, PoseDetections] = {}
+    for u in units:
+        dets.update(load_detections(Path(u.args[-1])))
+    for f in frames:
+        dets.setdefault(f, PoseDetections.empty())
+    return dets
 
 
 def clear_units(run_path: Path) -> None:
