@@ -27,8 +27,8 @@ def parse_bins(spec: str) -> np.ndarray:
             if not 0 < step <= 100:
                 raise ValueError
             if 100.0 / step > MAX_BINS:
-                raise RangebenchError(f"--bins: {spec!r} makes {math.ceil(100.0 / step)} bins to 100 m, more than "
-                                      f"{MAX_BINS}; use a step of at least {100.0 / MAX_BINS:g} m")
+                raise field_error("bins", f"{spec!r} makes {math.ceil(100.0 / step)} bins to 100 m, more than "
+                                          f"{MAX_BINS}; use a step of at least {100.0 / MAX_BINS:g} m")
             edges = list(np.arange(0.0, 100.0 + 1e-9, step))
             if not math.isclose(edges[-1], 100.0):
                 edges.append(100.0)
@@ -40,8 +40,8 @@ def parse_bins(spec: str) -> np.ndarray:
                                   f"got {spec!r}") from None
     e = np.asarray(edges, float)
     if "," in text and len(e) - 1 > MAX_BINS:
-        raise RangebenchError(f"--bins: {len(e) - 1} bins is more than {MAX_BINS}; use wider bins "
-                              f"(e.g. '1m' or '10m'), got {str(spec)[:40]!r}...")
+        raise field_error("bins", f"{len(e) - 1} bins is more than {MAX_BINS}; use wider bins "
+                                  f"(e.g. '1m' or '10m'), got {str(spec)[:40]!r}...")
     if len(e) < 2 or not np.all(np.diff(e) > 0) or e[0] < 0 or np.isnan(e).any():
         raise field_error("bins", f"edges must be at least two increasing non-negative numbers; got {spec!r}")
     return e

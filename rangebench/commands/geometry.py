@@ -12,12 +12,8 @@ from rangebench.commands._common import JSON_OPTION, emit, out_console, parse_si
 from rangebench.errors import RangebenchError
 
 
-def geometry_report(width_px: int, height_px: int, *, hfov_deg: float | None, dfov_deg: float | None,
-                    alt_m: float, pitch_deg: float, roll_deg: float = 0.0, pixel: tuple[float, float] | None = None,
-                    person_height_m: float = 1.75, max_range_m: float = 200.0) -> dict:
-    """Everything `rangebench geometry` prints, as a dict (camera heading north)."""
-    from rangebench import camera
-
+def _check_pose_args(alt_m: float, pitch_deg: float, roll_deg: float, person_height_m: float) -> None:
+    """One line for a value the ground geometry cannot use (NaN fails every check)."""
     if not 0 < alt_m <= 50_000:
         raise RangebenchError(f"--alt: expected a height above ground in (0, 50000] m, got {alt_m}")
     if not -90.0 <= pitch_deg < 0.0:
@@ -27,6 +23,15 @@ def geometry_report(width_px: int, height_px: int, *, hfov_deg: float | None, df
         raise RangebenchError(f"--roll: expected -90..90 degrees, got {roll_deg}")
     if not 0 < person_height_m <= 10:
         raise RangebenchError(f"--person-height: expected (0, 10] m, got {person_height_m}")
+
+
+def geometry_report(width_px: int, height_px: int, *, hfov_deg: float | None, dfov_deg: float | None,
+                    alt_m: float, pitch_deg: float, roll_deg: float = 0.0, pixel: tuple[float, float] | None = None,
+                    person_height_m: float = 1.75, max_range_m: float = 200.0) -> dict:
+    """Everything `rangebench geometry` prints, as a dict (camera heading north)."""
+    from rangebench import camera
+
+    _check_pose_args(alt_m, pitch_deg, roll_deg, person_height_m)
     try:
         cam = camera.intrinsics(width_px, height_px, hfov_deg=hfov_deg, dfov_deg=dfov_deg)
     except ValueError as e:

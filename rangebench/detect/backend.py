@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from rangebench.detect.weights import check_no_code, safe_checkpoint, trust_from_env
 from rangebench.env import cache_dir
 from rangebench.errors import RangebenchError, field_error
 from rangebench.runio import file_sha256
-from rangebench.detect.weights import check_no_code, safe_checkpoint, trust_from_env
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)

@@ -54,7 +54,8 @@ from rangebench.runfolder.write import (
 
 __all__ = [
     "CAMERA", "CONFIG", "DETECTIONS", "EVAL_MANIFEST", "GROUND_TRUTH", "MANIFEST", "METRICS_CSV", "METRICS_CSV_COLUMNS",
-    "METRICS_JSON", "PLACEMENTS", "POSES", "REPLAY", "SEGMENTS", "TRACKS", "Clip", "GroundTruthSet", "RunFolder", "check_videos",
+    "METRICS_JSON", "PLACEMENTS", "POSES", "REPLAY", "SEGMENTS", "TRACKS", "Clip", "GroundTruthSet", "RunFolder",
+    "check_videos",
     "from_coco_results", "is_visible", "load_run", "metrics_csv", "read_camera", "read_detections", "read_geo_ref",
     "read_json", "read_metrics_rows", "read_poses", "to_coco_results", "write_camera", "write_config",
     "write_detections", "write_eval_manifest", "write_ground_truth", "write_manifest", "write_metrics",

@@ -78,9 +78,8 @@ def _load_gt(path: Path) -> GroundTruthSet:
 
 def load_run(path: str | Path) -> RunFolder:
     """Load a run folder written by ``rangebench place`` (or a test) for ``eval``."""
-    from rangebench.video import probe
-
     from rangebench.runfolder.commit import recover
+    from rangebench.video import probe
 
     path = Path(path)
     if not path.is_dir():
