@@ -226,26 +226,44 @@ class Motion:
         return self.n_frames / self.fps
 
 
+# Result series, named for what the person's pixels are: a rendered 3D avatar, a cutout
+# of a real person (camera pixels), a cutout of a rendered person, a cutout that does not
+# say, or a real person in raw footage (the Resort protocol on a user's clip).
+SERIES: tuple[str, ...] = ("avatar", "real cutout", "rendered cutout", "cutout", "real")
+STATIC_NOTE = "static cutout (one photo repeated in every frame): no motion, so no intent; not scored for intent"
+
+
 @dataclass(frozen=True)
 class Placement:
     """One character placed in one sequence: where it stands and what it does."""
 
     character_id: int
-    source: str  # "avatar" | "cutout"
+    source: str  # "avatar" | "cutout": how it is drawn
     asset: str  # motion npz name or cutout folder name
-    intent: str
+    intent: str | None  # None only for a static cutout (one photo: no motion)
     anchor_world_m: tuple[float, float, float]
     yaw_rad: float
     sequence: int
     frame_start: int
     frame_stop: int  # exclusive
     height_m: float = 1.75
+    # what the pixels are: "avatar", "real cutout" (camera pixels of a real person),
+    # "rendered cutout", "cutout" (unstated); "" = "avatar" for avatars, "cutout" else
+    series: str = ""
+    static: bool = False  # a cutout of one photo, repeated in every frame
+    source_view_elevation_deg: float | None = None  # the cutout source camera's look-down angle
 
     def __post_init__(self):
         if self.source not in ("avatar", "cutout"):
             raise ValueError(f"source must be 'avatar' or 'cutout', got {self.source!r}")
-        if self.intent not in INTENTS:
+        if not (self.intent is None and self.static) and self.intent not in INTENTS:
             raise ValueError(f"intent must be one of {', '.join(INTENTS)}; got {self.intent!r}")
+        if self.static and self.source != "cutout":
+            raise ValueError("only a cutout can be static")
+        series = self.series or ("avatar" if self.source == "avatar" else "cutout")
+        if series not in SERIES:
+            raise ValueError(f"series must be one of {', '.join(SERIES)}; got {series!r}")
+        object.__setattr__(self, "series", series)
         if not self.frame_stop > self.frame_start >= 0:
             raise ValueError(f"frame span must satisfy 0 <= start < stop, got [{self.frame_start}, {self.frame_stop})")
         object.__setattr__(self, "anchor_world_m", tuple(float(v) for v in self.anchor_world_m))

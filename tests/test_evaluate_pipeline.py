@@ -61,9 +61,10 @@ def test_resort_central_track_and_geometry_distance(resort_run):
         assert r["gt_distance_m"] == pytest.approx(gt_d, rel=1e-3)  # the camera moves 2 cm a frame
         # the ankle pixel is cast onto the ground: a few cm above the foot point -> within 3 %
         assert r["distance_m"] == pytest.approx(gt_d, rel=0.03)
-        assert r["source"] == "real" and r["character_id"] == 1 and r["intent"] == "go away"  # the clip's subject
+        # the clip's subject; its series is what was placed (an avatar), not "real": no camera took its pixels
+        assert r["source"] == "avatar" and r["character_id"] == 1 and r["intent"] == "go away"
     e = next(b for b in res["bins"] if b["bin"] == "5-10")
-    assert e["series"] == "real" and e["n_characters"] == 2 and e["detection_rate"] == 0.75
+    assert e["series"] == "avatar" and e["n_characters"] == 2 and e["detection_rate"] == 0.75
     tracks = json.loads((run / "tracks.json").read_text())
     assert tracks["central_track"]["4"] is None and tracks["central_track"]["0"] == 0
     assert 0.97 * gt_d < tracks["distance_m"]["0"] < 1.03 * gt_d

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -373,3 +374,28 @@ def test_cli_json_summary(env):
                     "2", "--cutouts", "0", "--body", "mannequin", "--seed", "1", "--out", env / "cli", "--json",
                     env={"RANGEBENCH_FOOTAGE": str(env / "footage")})
     assert again.returncode == 0 and json.loads(again.stdout)["n_annotations"] == 12  # finished: returns at once
+
+
+def test_default_run_places_real_static_cutouts(env):
+    """Without ``cutouts=``, place draws from the shipped real cutouts: the ground truth and
+    placements.json name their series, keep them static with no intent, and record both
+    view elevations."""
+    from rangebench.place.run import run_place
+
+    run_place(_cfg(env, characters=3, cutouts=2, seed=CUTOUT_SEED), env / "real", show_progress=False)
+    gt = _gt(env / "real")["annotations"]
+    cut = [a for a in gt if a["source"] == "cutout"]
+    assert cut and all(a["series"] == "real cutout" and a["static"] and a["intent"] is None for a in cut)
+    assert all(a["source_view_elevation_deg"] == 0.0 for a in cut)
+    assert all(a["series"] == "avatar" and "source_view_elevation_deg" not in a for a in gt if a["source"] == "avatar")
+    for a in gt:  # the camera's elevation seen from the foot point, from the recorded geometry
+        assert a["view_elevation_deg"] == pytest.approx(np.degrees(np.arctan2(a["altitude_m"], a["ground_range_m"])),
+                                                        abs=0.01)
+    pl = json.loads((env / "real" / "placements.json").read_text())["placements"]
+    static = [p for p in pl if p["source"] == "cutout"]
+    assert len(static) == 2 and all(p["static"] and p["intent"] is None and "not scored for intent" in p["intent_note"]
+                                    for p in static)
+    assert {p["cutout"] for p in static} <= {d.name for d in (Path(__file__).parents[1] / "avatars" / "cutouts").iterdir()
+                                             if d.name.startswith("real_")}
+    man = json.loads((env / "real" / "manifest.json").read_text())
+    assert man["series_counts"] == {"real cutout": 2, "avatar": 1}

@@ -17,7 +17,9 @@ def _print_text(r: dict) -> None:
     c = out_console
     c.print(f"[bold]run[/] {r['run']}  ({r['n_sequences']} sequences, {r['n_frames']} frames, "
             f"{r['n_annotations']} annotations)")
-    c.print(f"characters: {r['counts'].get('avatar', 0)} avatars, {r['counts'].get('cutout', 0)} cutouts")
+    by_series = r.get("series_counts") or {}
+    c.print("characters: " + (", ".join(f"{n} {s}" for s, n in by_series.items()) or
+                              f"{r['counts'].get('avatar', 0)} avatar, {r['counts'].get('cutout', 0)} cutout"))
     t = Table(title="characters per distance bin (mean slant range over the sequence)")
     for col in ("bin (m)", "avatar", "cutout", "total"):
         t.add_column(col, justify="right")
@@ -36,7 +38,9 @@ def register(app: typer.Typer) -> None:
         out: Optional[Path] = typer.Option(None, "--out", help="Run folder (default runs/<scene>_seed<S>[_WxH])."),
         sequences: Optional[int] = typer.Option(None, "--sequences", help="Number of 120-frame sequences (default: the scene's)."),
         characters: int = typer.Option(10, "--characters", help="Characters per sequence (avatars + cutouts)."),
-        cutouts: int = typer.Option(2, "--cutouts", help="How many of them are real-person cutouts."),
+        cutouts: int = typer.Option(2, "--cutouts", help="How many of them are person cutouts (2D billboards)."),
+        cutout_source: str = typer.Option("real", "--cutout-source",
+                                          help="Cutouts to draw from: real (photos/clips of real people) | rendered | any."),
         body: str = typer.Option("anny", "--body", help="Avatar body: anny | mannequin | smplx."),
         seed: int = typer.Option(0, "--seed", help="Seed of the whole run (placement, motions, noise)."),
         size: Optional[str] = typer.Option(None, "--size", help="Render the scene at WxH (e.g. 960x540) for quick runs."),
@@ -52,7 +56,7 @@ def register(app: typer.Typer) -> None:
         from rangebench.place.run import run_place
 
         cfg = PlaceConfig(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
-                          body=body, size=parse_size(size) if size else None, sequence_length=sequence_length,
+                          cutout_source=cutout_source, body=body, size=parse_size(size) if size else None, sequence_length=sequence_length,
                           resort_intents=intents, resort_seconds=seconds)
         from rangebench.runio import disk_full_is_one_line, runs_root
 

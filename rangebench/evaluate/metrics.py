@@ -19,7 +19,15 @@ from rangebench.runfolder import GroundTruthSet, is_visible  # noqa: F401  (the 
 from rangebench.types import PoseDetections
 
 C10_CONFIDENT = 0.8  # c10 threshold for the "confident" accuracy/coverage columns
-SERIES_ORDER = ("avatar", "cutout", "real")
+SERIES_ORDER = ("avatar", "real cutout", "rendered cutout", "cutout", "real")
+# view elevation bins (deg above the horizontal, seen from the person) for the perspective split
+ELEVATION_BINS_DEG = ((0.0, 20.0), (20.0, 40.0), (40.0, 90.01))
+
+
+def annotation_series(ann: dict) -> str:
+    """The series of a ground-truth annotation; runs made before series existed say only
+    ``source`` (``avatar`` / ``cutout``)."""
+    return ann.get("series") or ann.get("source", "avatar")
 
 
 @dataclass
@@ -70,8 +78,10 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
         for j, ai in enumerate(m.ann_idx):
             a = gt.annotations[ai]
             key = (int(a.get("sequence", 0)), int(a.get("character_id", 0)))
-            r = acc.setdefault(key, {"sequence": key[0], "character_id": key[1], "source": a.get("source", "avatar"),
-                                     "intent": a.get("intent"), "frames": [], "matched": [], "kpts": [],
+            r = acc.setdefault(key, {"sequence": key[0], "character_id": key[1], "source": annotation_series(a),
+                                     "intent": a.get("intent"), "static": bool(a.get("static", False)),
+                                     "source_view_elevation_deg": a.get("source_view_elevation_deg"),
+                                     "frames": [], "matched": [], "kpts": [], "elev": [],
                                      "dist": [], "ground": [], "height": [], "oks": [], "fits": []})
             r["frames"].append(f)
             d = int(m.det_idx[j])
@@ -83,6 +93,7 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
             r["ground"].append(float(a.get("ground_range_m", math.nan)))
             r["height"].append(float(a.get("pixel_height", math.nan)))
             r["fits"].append(bool(a.get("fits_in_tile", True)))
+            r["elev"].append(float(a.get("view_elevation_deg", math.nan)))
     rows = []
     for key in sorted(acc):
         r = acc[key]
@@ -100,10 +111,29 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
             "ground_range_m": _nanmean(r["ground"]),
             "pixel_height": _nanmean(r["height"]),
             "fits_in_tile_fraction": float(np.mean(r["fits"])) if n else math.nan,
+            "view_elevation_deg": _nanmean(r["elev"]), "source_view_elevation_deg": r["source_view_elevation_deg"],
+            "static": r["static"],
             "first_frame": int(r["frames"][0]), "last_frame": int(r["frames"][-1]),
             "intent_pred": None, "c10": math.nan, "n_intent_windows": 0,
         })
     return rows
+
+
+def elevation_split(rows: list[dict], edges: np.ndarray, rng: np.random.Generator, n_boot: int = 1000,
+                    threshold: float = 0.5) -> list[dict]:
+    """The binned table again for each view-elevation bin (``ELEVATION_BINS_DEG``, by a
+    row's mean ``view_elevation_deg``), every series in it: a real cutout is a photo
+    taken from about eye level, so comparing it with the avatars (rendered from the
+    drone's real viewpoint) at each elevation shows whether that perspective error
+    matters. ``[{"elevation", "lo_deg", "hi_deg", "n_rows", "bins", "series"}]``."""
+    out = []
+    for lo, hi in ELEVATION_BINS_DEG:
+        sel = [r for r in rows if lo <= r.get("view_elevation_deg", math.nan) < hi]
+        label = f"< {hi:.0f} deg" if lo == 0 else (f"> {lo:.0f} deg" if hi > 90 else f"{lo:.0f}-{hi:.0f} deg")
+        table, summary = bin_table(sel, edges, rng, n_boot, threshold=threshold) if sel else ([], {"series": {}})
+        out.append({"elevation": label, "lo_deg": lo, "hi_deg": min(hi, 90.0), "n_rows": len(sel),
+                    "bins": [e for e in table if e["n_characters"]], "series": summary["series"]})
+    return out
 
 
 def resort_rows(track_det: dict[int, int | None], dets_by_frame: dict[int, PoseDetections],

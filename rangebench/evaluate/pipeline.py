@@ -24,7 +24,7 @@ from rangebench.binning import parse_bins
 from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import IOU_MATCH
-from rangebench.evaluate.metrics import FrameMatch, bin_table
+from rangebench.evaluate.metrics import FrameMatch, annotation_series, bin_table, elevation_split
 from rangebench.runfolder import (
     DETECTIONS,
     EVAL_MANIFEST,
@@ -35,7 +35,7 @@ from rangebench.runfolder import (
     to_coco_results,
 )
 from rangebench.runfolder.commit import commit, new_staging
-from rangebench.types import PoseDetections
+from rangebench.types import STATIC_NOTE, PoseDetections
 
 log = logging.getLogger(__name__)
 
@@ -207,7 +207,8 @@ def _load_intent(opts: EvalOptions):
 
 def _apply_intent(rows: list[dict], clf, seq_intent, series_frames: dict[tuple[int, int], tuple[list[int], list]],
                   dets_by_frame, show_progress: bool = False) -> None:
-    """Fill ``intent_pred``/``c10`` of each row from its per-frame detections."""
+    """Fill ``intent_pred``/``c10`` of each row from its per-frame detections; a static
+    cutout (one photo, no motion, no intent) is skipped and says so in ``intent_note``."""
     with progress.task("intent", len(rows), unit="characters", enabled=show_progress) as bar:
         for r in rows:
             bar.advance()
@@ -215,6 +216,9 @@ def _apply_intent(rows: list[dict], clf, seq_intent, series_frames: dict[tuple[i
 
 
 def _row_intent(r: dict, clf, seq_intent, series_frames, dets_by_frame) -> None:
+    if r.get("static") or r.get("intent") is None:  # one photo: no motion, no intent
+        r["intent_note"] = STATIC_NOTE if r.get("static") else "no intent label"
+        return
     key = (r["sequence"], r["character_id"])
     if key in series_frames:
         fs, det_idx = series_frames[key]
@@ -257,7 +261,7 @@ def _ap_function(run: RunFolder, frames: list[int], results: list[dict], matches
         owners.append(owner_of.get((f, j)))
 
     def ap_fn(lo, hi, series):
-        keep = [a["id"] for a, d in zip(anns, dist) if lo <= d < hi and (series == "real" or a.get("source") == series)]
+        keep = [a["id"] for a, d in zip(anns, dist) if lo <= d < hi and (series == "real" or annotation_series(a) == series)]
         return oks_ap(images, anns, res, keep, owners if matches else None)
 
     return ap_fn
@@ -322,9 +326,11 @@ def run_eval(opts: EvalOptions) -> dict:
     clock.lap("metrics_s")
     table, summary = bin_table(scored.rows, edges, np.random.default_rng(opts.seed), opts.n_boot,
                                _ap_function(run, frames, results, scored.matches))
+    by_elevation = elevation_split(scored.rows, edges, np.random.default_rng([opts.seed, 1]), opts.n_boot)
     clock.lap("bins_s")
     result = _result(run, protocol.name, opts, det_cfg, tile_cfg, key, frames, results, scored, cached, tracker,
                      intent_note, edges, table, summary)
+    result["by_view_elevation"] = by_elevation
     if tiler is not None:  # uniform runs keep today's metrics.json exactly
         result["tiling"] = _tiling_summary(tiler, frames)
     _write_outputs(run, out, opts, result, scored, tracked.dets, frames, table, summary, det_cfg, tile_cfg, clock,
@@ -395,6 +401,14 @@ def _intent(opts: EvalOptions, scored: Scored, dets_by_frame) -> str:
     return note
 
 
+def _static_footnote(rows: list[dict]) -> str | None:
+    """Why a series has no intent: ``"real cutouts are static photos ..."``, None if none is static."""
+    static = {r["source"] for r in rows if r.get("static")}
+    if not static:
+        return None
+    return f"{' and '.join(sorted(static))}s are static photos (no motion): not scored for intent"
+
+
 def _result(run, protocol: str, opts, det_cfg, tile_cfg, key, frames, results, scored: Scored, cached, tracker,
             intent_note, edges, table, summary) -> dict:
     stride = int(opts.stride)
@@ -424,7 +438,9 @@ def _write_outputs(run, out: Path, opts, result, scored: Scored, dets, frames, t
                       + (f"tiles {tile_cfg.tile_px}px @ {det_cfg.imgsz}" if tiler is None else
                          f"adaptive tiles ({tiler.cfg.goal} goal) @ {det_cfg.imgsz}"),
                 subtitle="" if stride == 1 else stride_note(stride),
-                intent_note=None if result["intent"] == "ok" else result["intent"], threshold_range=crossing)
+                intent_note=None if result["intent"] == "ok" else result["intent"], threshold_range=crossing,
+                threshold_ci={s: v["drop_below_range_ci_m"] for s, v in summary["series"].items()},
+                intent_footnote=_static_footnote(scored.rows))
     clock.lap("figure_s")
     outputs = ["detections.json", "tracks.json", "metrics.csv", "metrics.json", "figure.png", "eval_manifest.json"]
     if opts.rerun:

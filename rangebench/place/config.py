@@ -11,6 +11,7 @@ import numpy as np
 from rangebench.bodies import BODIES
 from rangebench.errors import field_error
 
+CUTOUT_SOURCES = ("real", "rendered", "any")
 
 def default_bin_edges() -> np.ndarray:
     """The evaluation's default bins (``--bins 10m``: 10 m to 100 m, then 100-120,
@@ -49,6 +50,8 @@ class PlaceConfig:
     sequences: int | None = None
     characters: int = 10
     cutouts: int = 2
+    # which cutouts of avatars/cutouts/ are placed: real people (photos, clips), rendered ones, or any
+    cutout_source: str = "real"
     body: str = "anny"
     size: tuple[int, int] | None = None
     sequence_length: int | None = None
@@ -65,6 +68,8 @@ class PlaceConfig:
             raise field_error("cutouts", f"expected 0..{self.characters} (at most characters), got {self.cutouts}")
         if self.sequences is not None and self.sequences < 1:
             raise field_error("sequences", f"expected at least 1, got {self.sequences}")
+        if self.cutout_source not in CUTOUT_SOURCES:
+            raise field_error("cutout_source", f"expected one of {', '.join(CUTOUT_SOURCES)}, got {self.cutout_source!r}")
         if self.body not in BODIES:
             raise field_error("body", f"expected one of {', '.join(BODIES)}, got {self.body!r}")
         if self.sequence_length is not None and self.sequence_length < 2:

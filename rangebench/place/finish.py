@@ -15,7 +15,7 @@ from rangebench import runio
 from rangebench.place import groundtruth as gtmod
 from rangebench.place.config import PlaceConfig, bin_labels
 from rangebench.place.plan import per_bin_counts
-from rangebench.types import Placement
+from rangebench.types import STATIC_NOTE, Placement
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,8 @@ def finish_run(folder: Path, cfg: PlaceConfig, scene, protocol: str, frame_to_sc
         d = asdict(p)
         d[p.source if p.source == "cutout" else "motion"] = p.asset
         d["mean_distance_m"] = mean_d.get(p.character_id)
+        if p.static:
+            d["intent_note"] = STATIC_NOTE
         pl.append(d)
     rf.write_placements(folder, {"placements": pl, "per_bin": per_bin, "bin_labels": bin_labels()})
     cam = scene.camera
@@ -57,6 +59,7 @@ def finish_run(folder: Path, cfg: PlaceConfig, scene, protocol: str, frame_to_sc
                              **cfg.to_dict()})
     counts = {"avatar": sum(p.source == "avatar" for p in placements),
               "cutout": sum(p.source == "cutout" for p in placements)}
+    series_counts = {s: sum(p.series == s for p in placements) for s in dict.fromkeys(p.series for p in placements)}
     rrd = None
     try:
         from rangebench.viz.placement import write_place_recording
@@ -71,13 +74,14 @@ def finish_run(folder: Path, cfg: PlaceConfig, scene, protocol: str, frame_to_sc
                 "config_fingerprint": cfg.fingerprint(), "git_revision": runio.git_revision(),
                 "versions": runio.versions(), "size": [cam.width_px, cam.height_px], "fps": scene.fps,
                 "n_frames": n, "sequence_length": cfg.sequence_length or scene.sequence_length,
-                "sequences": sequences, "counts": counts, "timings": timings, **(extra or {}),
+                "sequences": sequences, "counts": counts, "series_counts": series_counts, "timings": timings, **(extra or {}),
                 "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     empty = [lab for lab, c in per_bin.items() if c["total"] == 0]
     if empty and warn_empty_bins:
         log.warning("distance bins without characters: %s", ", ".join(empty))
     summary = {"run": str(folder), "protocol": protocol, "scene": scene.name, "seed": cfg.seed, "n_frames": n,
-               "n_sequences": len(sequences), "n_annotations": len(anns), "counts": counts, "per_bin": per_bin,
+               "n_sequences": len(sequences), "n_annotations": len(anns), "counts": counts, "series_counts": series_counts,
+               "per_bin": per_bin,
                "empty_bins": empty, "recording": str(rrd) if rrd else None, "timings": timings}
     if extra and extra.get("clips"):
         summary["clips"] = extra["clips"]

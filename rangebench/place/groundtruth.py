@@ -6,6 +6,22 @@ import numpy as np
 
 from rangebench.types import COCO_KEYPOINTS, COCO_SKELETON, GroundTruthInstance
 
+VIEW_FIELDS = ("series", "static", "view_elevation_deg", "source_view_elevation_deg")
+
+
+def view_fields(placement, altitude_m: float, ground_range_m: float) -> dict:
+    """The annotation's series and perspective fields: ``view_elevation_deg`` how far
+    above the horizontal the camera is, seen from the foot point (90 = straight down);
+    for a cutout also the source camera's (``source_view_elevation_deg``, 0 for an
+    eye-level photo) and whether it is ``static``."""
+    out = {"series": placement.series,
+           "view_elevation_deg": float(np.degrees(np.arctan2(altitude_m, ground_range_m)))}
+    if placement.source == "cutout":
+        out["static"] = bool(placement.static)
+        out["source_view_elevation_deg"] = placement.source_view_elevation_deg
+    return out
+
+
 
 def coco_category() -> dict:
     return {"id": 1, "name": "person", "supercategory": "person",
@@ -33,7 +49,8 @@ def annotation(inst: GroundTruthInstance) -> dict:
             "ground_range_m": round(float(inst.ground_range_m), 4), "altitude_m": round(float(inst.altitude_m), 4),
             "pixel_height": round(float(inst.pixel_height), 3), "fits_in_tile": bool(inst.fits_in_tile),
             "occluded_fraction": round(float(inst.occluded_fraction), 4),
-            "foot_px": [round(float(inst.foot_px[0]), 3), round(float(inst.foot_px[1]), 3)]}
+            "foot_px": [round(float(inst.foot_px[0]), 3), round(float(inst.foot_px[1]), 3)],
+            **{k: (round(v, 3) if isinstance(v, float) else v) for k, v in inst.extra.items() if k in VIEW_FIELDS}}
 
 
 def coco_document(images: list[dict], annotations: list[dict], info: dict | None = None) -> dict:

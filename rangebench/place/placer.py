@@ -94,12 +94,13 @@ def _instance(frame: int, p: Placement, layer, drawn, cam, pose, tiles) -> Groun
     alt = float(pose.position_m[2] - foot[2])
     hpx = float(camera.person_height_px(cam, pose, foot[None], p.height_m)[0])
     area = float(drawn.alpha.sum())
+    extra = {"area_px": area, **gtmod.view_fields(p, alt, ground)}
     return GroundTruthInstance(
         frame=frame, character_id=p.character_id, sequence=p.sequence, source=p.source, intent=p.intent,
         xyxy_px=box, kpt_xy_px=np.nan_to_num(layer.kpt_xy_px), kpt_vis=drawn.kpt_vis,
         foot_px=(float(pf.uv_px[0, 0]), float(pf.uv_px[0, 1])), distance_m=dist, ground_range_m=ground,
         altitude_m=alt, pixel_height=hpx, fits_in_tile=fits_in_tile(box, tiles),
-        occluded_fraction=drawn.occluded_fraction, extra={"area_px": area})
+        occluded_fraction=drawn.occluded_fraction, extra=extra)
 
 
 class Placer:

@@ -156,7 +156,8 @@ def plan_sequence(scene, span: SequenceSpan, n_characters: int, n_cutouts: int, 
     """Placements of one sequence: anchors in the least-filled distance bins first,
     no two characters closer than ``MIN_SEPARATION_M`` or overlapping in the image.
 
-    ``cutouts``: ``[{"name", "intent", "height_m"}]`` of the available cutouts.
+    ``cutouts``: ``[{"name", "intent", "height_m", "series", "static",
+    "source_view_elevation_deg"}]`` of the available cutouts (``run.available_cutouts``).
     """
     cand = candidate_anchors(scene, span, rng)
     if len(cand.points_m) == 0:
@@ -193,7 +194,9 @@ def plan_sequence(scene, span: SequenceSpan, n_characters: int, n_cutouts: int, 
             c = cutouts[state.next_cutout % len(cutouts)]
             state.next_cutout += 1
             placements.append(Placement(cid, "cutout", c["name"], c["intent"], tuple(anchor), yaw, span.index,
-                                        span.frame_start, span.frame_stop, float(c.get("height_m", 1.75))))
+                                        span.frame_start, span.frame_stop, float(c.get("height_m", 1.75)),
+                                        c.get("series", "cutout"), bool(c.get("static", False)),
+                                        c.get("source_view_elevation_deg")))
         else:
             intent = dealer.next()
             height = float(rng.uniform(1.6, 1.9))

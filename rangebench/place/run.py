@@ -21,7 +21,7 @@ from typing import Callable
 
 from rangebench import progress, protocols, runio
 from rangebench import runfolder as rf
-from rangebench.errors import RangebenchError
+from rangebench.errors import RangebenchError, field_error
 from rangebench.place.config import PlaceConfig
 from rangebench.place.finish import finish_run
 from rangebench.place.jobs import Job, PlacePlan, job_done, render_job
@@ -38,16 +38,27 @@ def cutouts_root() -> Path:
     return PROJECT_ROOT / "avatars" / "cutouts"
 
 
-def available_cutouts(root: Path | None = None) -> list[dict]:
-    """The shipped/user cutouts: ``[{"name", "path", "intent", "height_m"}]`` sorted by name."""
+def available_cutouts(root: Path | None = None, kind: str = "any") -> list[dict]:
+    """The shipped/user cutouts: ``[{"name", "path", "intent", "height_m", "series",
+    "static", "source_view_elevation_deg"}]`` sorted by name; ``kind`` ``real`` /
+    ``rendered`` keeps only the cutouts whose meta says so (``any``: all)."""
+    from rangebench.bodies.cutout import series_of
+
     root = root or cutouts_root()
     out = []
     if root.is_dir():
         for d in sorted(p for p in root.iterdir() if (p / "meta.json").exists()):
             meta = json.loads((d / "meta.json").read_text())
             out.append({"name": d.name, "path": str(d), "intent": meta.get("intent"),
-                        "height_m": float(meta.get("height_m", 1.75))})
-    return [c for c in out if c["intent"]]
+                        "height_m": float(meta.get("height_m", 1.75)), "series": series_of(meta),
+                        "static": bool(meta.get("static", False)),
+                        "source_view_elevation_deg": meta.get("source_view_elevation_deg")})
+    out = [c for c in out if c["intent"] or c["static"]]
+    if kind == "real":
+        return [c for c in out if c["series"] == "real cutout"]
+    if kind == "rendered":
+        return [c for c in out if c["series"] == "rendered cutout"]
+    return out
 
 
 def _resolve_folder(cfg: PlaceConfig, scene_name: str, out_dir) -> Path:
@@ -111,7 +122,10 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
     if done is not None:
         log.info("%s: already complete", folder)
         return done
-    cutouts = available_cutouts() if cutouts is None else cutouts
+    if cutouts is None:
+        cutouts = available_cutouts(kind=cfg.cutout_source)
+        if cfg.cutouts and not cutouts:
+            raise field_error("cutout_source", f"{cfg.cutout_source}: no such cutouts in {cutouts_root()}")
     plan = protocol.plan(scene, cfg, cutouts)  # before any file: a scene that cannot be placed on leaves none
     seg = folder / SEGMENTS
     seg.mkdir(parents=True, exist_ok=True)

@@ -19,7 +19,7 @@ import numpy as np
 from rangebench import camera
 from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.matching import iou_matrix
-from rangebench.evaluate.metrics import resort_rows
+from rangebench.evaluate.metrics import annotation_series, resort_rows
 from rangebench.evaluate.pipeline import Scored, Tracked
 from rangebench.place.jobs import Job, PlacePlan
 from rangebench.place.plan import PLAN_HEIGHT_M, SequenceSpan, _facing_camera_yaw
@@ -116,6 +116,15 @@ def subjects_by_sequence(run) -> dict[int, tuple[int, str | None]]:
     return out
 
 
+def subject_series(run) -> str:
+    """The subject's series: what was placed when the run has ground truth (``avatar`` on
+    rangebench's procedural footage), ``real`` when it has none (a user's raw footage:
+    the person's pixels come from a camera)."""
+    if run.gt is not None and run.gt.annotations:
+        return annotation_series(run.gt.annotations[0])
+    return "real"
+
+
 def geometric_distances(run, dets_by_frame, track: dict[int, int | None]) -> dict[int, float]:
     """Slant range camera -> foot point of the tracked detection, by casting the foot
     pixel onto the ground plane with the run's camera model and pose."""
@@ -201,7 +210,7 @@ class Resort(Protocol):
         dist = geometric_distances(run, dets, track)
         subjects = subjects_by_sequence(run)
         rows = resort_rows(track, dets, run.sequences, frames, dist, gt_distances(run, dets, track, frames),
-                           subjects=subjects)
+                           subjects=subjects, series=subject_series(run))
         per_char = {}
         for s, a, b in run.sequences:
             fs = [f for f in frames if a <= f < b]

@@ -45,9 +45,9 @@ def _log_world(rec: Recording, run) -> None:
     for s, ps in sorted(by_seq.items()):
         first = min(int(p.get("frame_start", 0)) for p in ps)
         rec.log_character_anchors([p["anchor_world_m"] for p in ps],
-                                  [f"c{p.get('character_id', i)} {p.get('source', '')} {p.get('intent', '')}".strip()
+                                  [f"c{p.get('character_id', i)} {p.get('series') or p.get('source', '')} {p.get('intent') or 'static (no intent)'}".strip()
                                    for i, p in enumerate(ps)],
-                                  [p.get("source", "avatar") for p in ps], frame=first)
+                                  [p.get("series") or p.get("source", "avatar") for p in ps], frame=first)
 
 
 def log_adaptive_layout(rec, frame: int, lay, width_px: int) -> None:
@@ -59,7 +59,10 @@ def log_adaptive_layout(rec, frame: int, lay, width_px: int) -> None:
 
 
 def _intent_label(row: dict | None) -> str:
-    """``" · go away ✓"`` or ``" · dancing ✗ (is laughing)"`` for a classified character."""
+    """``" · go away ✓"`` or ``" · dancing ✗ (is laughing)"`` for a classified character,
+    ``" · static: no intent"`` for a one-photo cutout."""
+    if row and row.get("static"):
+        return " · static: no intent"
     if not row or not row.get("intent_pred"):
         return ""
     ok = "✓" if row.get("intent_pred") == row.get("intent") else f"✗ (is {row.get('intent')})"
@@ -71,7 +74,7 @@ def character_label(ann: dict, score: float | None, row: dict | None) -> str:
     ``score``: of the detection matched to it, NaN when it was missed, None when not known
     for this frame (left out). The score is repeated here because the matched box's own
     score label sits under this one."""
-    head = f"c{ann.get('character_id', '?')} {ann.get('source', '')} {float(ann.get('distance_m', math.nan)):.0f} m"
+    head = f"c{ann.get('character_id', '?')} {ann.get('series') or ann.get('source', '')} {float(ann.get('distance_m', math.nan)):.0f} m"
     if score is None:
         found = ""
     else:

@@ -10,8 +10,10 @@ import numpy as np
 from rangebench.runio import atomic_path
 
 SERIES_STYLE = {"avatar": ("tab:blue", "o", "avatars (3D rendered)"),
-                "cutout": ("tab:orange", "s", "cutouts (2D billboards)"),
-                "real": ("tab:orange", "s", "real person")}
+                "real cutout": ("tab:orange", "s", "real cutouts (photos of real people, 2D billboards)"),
+                "rendered cutout": ("tab:green", "D", "rendered cutouts (2D billboards)"),
+                "cutout": ("tab:gray", "s", "cutouts (2D billboards, source not stated)"),
+                "real": ("tab:red", "s", "real person (raw footage)")}
 
 
 def _series_arrays(bins: list[dict], series: str, key: str):
@@ -24,11 +26,14 @@ def _series_arrays(bins: list[dict], series: str, key: str):
 
 
 def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle: str = "",
-                intent_note: str | None = "no intent model", threshold_range: dict | None = None) -> Path:
+                intent_note: str | None = "no intent model", threshold_range: dict | None = None,
+                threshold_ci: dict | None = None, intent_footnote: str | None = None) -> Path:
     """Three panels like the paper's Park figure: detection rate, visible keypoints and
     intent accuracy per distance bin, one line per source series with 95% bootstrap
     intervals; empty bins are gaps. ``subtitle``: e.g. the stride note. ``threshold_range``: series -> range (m) where the
-    detection rate drops below 0.5, drawn as a marker on the first panel."""
+    detection rate drops below 0.5, drawn as a marker on the first panel and, with its
+    95% interval from ``threshold_ci`` (series -> [lo, hi]), named in the legend;
+    ``intent_footnote``: a line under the intent panel (e.g. why a series has no intent)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -53,7 +58,7 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
             err = np.where(np.isfinite(err), err, 0)
             n_tot = int(np.sum([b["n_characters"] for b in bins if b["series"] == s]))
             ax.errorbar(x + off, v, yerr=err, color=color, marker=marker, ms=5, lw=1.6, capsize=3,
-                        label=f"{name} (n={n_tot})")
+                        label=f"{name} (n={n_tot}{_d50_text(s, threshold_range, threshold_ci)})")
             mark_single_bins(ax, x + off, v, n, color, marker)
         ax.set_xticks(x, labels, rotation=45, ha="right")
         ax.set_xlim(-0.6, len(labels) - 0.4)
@@ -66,6 +71,11 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
 
             ax.text(0.5, 0.5, textwrap.fill(intent_note or "no intent predictions", 34),
                     transform=ax.transAxes, ha="center", va="center", fontsize=12, color="0.4")
+        if key == "intent_accuracy" and intent_footnote:
+            import textwrap
+
+            ax.text(0.5, 0.03, textwrap.fill(intent_footnote, 48), transform=ax.transAxes, ha="center",
+                    va="bottom", fontsize=8.5, color="0.35")
     axes[0].axhline(0.5, color="0.5", lw=0.8, ls="--")
     # characters per bin, per series, along the top of the first panel: how much each marker rests on
     for row, s in enumerate(series):

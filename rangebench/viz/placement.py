@@ -34,8 +34,8 @@ def write_place_recording(path: str | Path, cam, poses: list, fps: float, placem
         first_frame = {int(im["sequence"]): int(im["id"]) for im in reversed(gt_doc["images"])}
         for s, ps in sorted(by_seq.items()):
             rec.log_character_anchors([p.anchor_world_m for p in ps],
-                                      [f"c{p.character_id} {p.source} {p.intent}" for p in ps],
-                                      [p.source for p in ps], frame=first_frame.get(s, ps[0].frame_start))
+                                      [f"c{p.character_id} {p.series} {p.intent or 'static (no intent)'}" for p in ps],
+                                      [p.series for p in ps], frame=first_frame.get(s, ps[0].frame_start))
         rec.log_tile_grid(tile_grid(cam.width_px, cam.height_px))  # the sweep's default tiles
         for video, offset in videos:
             rec.log_video_asset(video, frame_offset=offset)
@@ -47,7 +47,7 @@ def write_place_recording(path: str | Path, cam, poses: list, fps: float, placem
             anns = by_frame.get(f, [])
             xyxy = [[a["bbox"][0], a["bbox"][1], a["bbox"][0] + a["bbox"][2], a["bbox"][1] + a["bbox"][3]] for a in anns]
             kp = np.array([a["keypoints"] for a in anns], float).reshape(-1, 17, 3)
-            labels = [f"c{a['character_id']} {a['source']} {a['distance_m']:.1f} m" for a in anns]
+            labels = [f"c{a['character_id']} {a.get('series', a['source'])} {a['distance_m']:.1f} m" for a in anns]
             rec.log_ground_truth(f, xyxy, kp[..., :2], kp[..., 2], labels, foot_px=[a["foot_px"] for a in anns])
             for a in anns:
                 rec.log_scalar(f"frame/distance_m/c{a['character_id']}", a["distance_m"], frame=f)

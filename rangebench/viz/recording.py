@@ -62,7 +62,9 @@ METRICS = "metrics"
 PERSON_CLASS_ID = 1
 GT_COLOR = (40, 220, 90)  # green, like the paper's GT-vs-YOLO figure
 DET_COLOR = (235, 60, 50)  # red
-SOURCE_COLORS = {"avatar": (31, 119, 180), "cutout": (255, 127, 14)}  # matplotlib C0 / C1
+# by series (matplotlib C0 / C1 / C2 / C7 / C3, as in the figure); "cutout": runs made before series existed
+SOURCE_COLORS = {"avatar": (31, 119, 180), "real cutout": (255, 127, 14), "rendered cutout": (44, 160, 44),
+                 "cutout": (127, 127, 127), "real": (214, 39, 40)}
 
 
 class Recording:
