@@ -69,6 +69,11 @@ def _intent_label(row: dict | None) -> str:
     return f" · {row['intent_pred']} {ok}"
 
 
+def series_entity(series: str) -> str:
+    """A series name as an entity path part: ``"real cutout"`` -> ``"real_cutout"``."""
+    return series.replace(" ", "_")
+
+
 def character_label(ann: dict, score: float | None, row: dict | None) -> str:
     """The one label drawn per character: ``"c3 avatar 42 m · detected 0.81 · go away ✓"``.
     ``score``: of the detection matched to it, NaN when it was missed, None when not known
@@ -94,7 +99,7 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
     foot rows not swept with why); None: the uniform grid, static."""
     from rangebench.detect.tiling import tile_grid
 
-    bars = [f"{m}/{s}" for m in BAR_METRICS for s in dict.fromkeys(e["series"] for e in table)]
+    bars = [f"{m}/{series_entity(s)}" for m in BAR_METRICS for s in dict.fromkeys(e["series"] for e in table)]
     rec = open_recording(path, name=f"rangebench eval {run.path.name}", blueprint=default_blueprint(bars))
     try:
         multi = len(run.clips) > 1
@@ -142,7 +147,7 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
             for m in BAR_METRICS:
                 v = e.get(m)
                 if v is not None and np.isfinite(v):
-                    rec.log_scalar(f"bins_by_range/{m}/{e['series']}", v, range_m=lo)
+                    rec.log_scalar(f"bins_by_range/{m}/{series_entity(e['series'])}", v, range_m=lo)
         for s in dict.fromkeys(e["series"] for e in table):
             es = [e for e in table if e["series"] == s]
             lo = np.array([e["lo_m"] for e in es])
@@ -151,7 +156,7 @@ def write_eval_recording(path: str | Path, run, frames: list[int], dets_by_frame
                              if np.isfinite(hi).any() else 10.0)
             for m in BAR_METRICS:
                 vals = [e.get(m) if e.get(m) is not None else math.nan for e in es]
-                rec.log_bar_chart(f"{m}/{s}", vals, lo, width, SOURCE_COLORS.get(s, (150, 150, 150)))
+                rec.log_bar_chart(f"{m}/{series_entity(s)}", vals, lo, width, SOURCE_COLORS.get(s, (150, 150, 150)))
         rec.log_text("summary", summary_text + "\n\n" + HOW_TO_READ)
         rec.close()
     except BaseException:

@@ -91,7 +91,7 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
     handles, names = axes[0].get_legend_handles_labels()
     handles, names = handles + _key_handles(axes), names + [h.get_label() for h in _key_handles(axes)]
     # one legend under the panels, so that it never hides a marker
-    fig.legend(handles, names, loc="outside lower center", ncol=max(len(names), 1), fontsize=10, frameon=False)
+    fig.legend(handles, names, loc="outside lower center", ncol=min(max(len(names), 1), 2), fontsize=10, frameon=False)
     fig.suptitle(f"{title} ({subtitle})" if subtitle else title)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
@@ -159,6 +159,16 @@ def _key_handles(axes) -> list:
         out.append(Line2D([], [], ls="none", marker="o", mfc="white", mec="0.3", ms=6,
                           label="hollow: one character in the bin"))
     return out
+
+
+def _d50_text(series: str, ranges: dict | None, cis: dict | None) -> str:
+    """``", D50 62 m [55-70]"``: where the series' detection rate drops below 0.5."""
+    r = (ranges or {}).get(series)
+    if r is None or not np.isfinite(r):
+        return ", D50 not reached" if ranges else ""
+    ci = (cis or {}).get(series) or [None, None]
+    ok = all(v is not None and np.isfinite(v) for v in ci)
+    return f", D50 {r:.0f} m" + (f" [{ci[0]:.0f}-{ci[1]:.0f}]" if ok else "")
 
 
 def _range_to_x(r_m: float, bins: list[dict]) -> float:
