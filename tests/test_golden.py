@@ -3,7 +3,9 @@
 to the digests recorded here. A refactor must not move them; a change that legitimately
 alters a result updates the digest and says why in its commit message.
 
-Recorded on the code of 2026-12-17 (before the protocols/replay/run-folder restructuring).
+Recorded on the code of 2026-12-17 (before the protocols/replay/run-folder restructuring);
+re-recorded by issue 15: the Park run's cutout is now a real-person cutout (the default
+--cutout-source real) and every annotation and row carries series / view-elevation fields.
 """
 
 from __future__ import annotations
@@ -70,10 +72,10 @@ procedural:
 VOLATILE = {"timings", "run", "outputs"}
 
 DIGESTS = {
-    "park": {"ground_truth": "1b13c2de503904fa639b563ad51df77656be84d0f084dfebc3fb4a9f19571769",
-             "metrics": "da7d89f2abeaf44246b5e2ee03cf0481085911353e5b53d5af40d663bd85066d"},
-    "resort": {"ground_truth": "051273acfe047a98e0fcd849829df71b3147918a436d222b8d5902dfc556bf1e",
-               "metrics": "2e694ea57033e625b281f631a2ba3e32b8336ed316d6d6cb66db4a93bcd39ab9"},
+    "park": {"ground_truth": "c9dd12a233ed9c113c0a97d2d31de6752f6c402a86a4d40a8c67f3f39f94e334",
+             "metrics": "c28ad3d712368c47781056ffcb01e8cac5ab09a79e2343e06029847d3a638638"},
+    "resort": {"ground_truth": "118f7750877cab2890b31e7ad175833d4e1a01cb7526ec3b319cc52b9473115c",
+               "metrics": "2251c0a2bf90070ebf5cab18e025262a5c157cfd9174b411b798c0b76613654e"},
 }
 
 

@@ -83,7 +83,6 @@ def cutout_cmd(
     """Extract an RGBA person cutout with keypoints from a video of one person (motion, so
     intent too) or from a photo (static: one frame, no intent)."""
     from rangebench.bodies.cutout import extract_cutout, extract_photo_cutout
-    from rangebench.errors import RangebenchError
 
     at = None
     if person is not None:
