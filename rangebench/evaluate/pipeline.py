@@ -261,7 +261,8 @@ def _ap_function(run: RunFolder, frames: list[int], results: list[dict], matches
         owners.append(owner_of.get((f, j)))
 
     def ap_fn(lo, hi, series):
-        keep = [a["id"] for a, d in zip(anns, dist) if lo <= d < hi and (series == "real" or annotation_series(a) == series)]
+        keep = [a["id"] for a, d in zip(anns, dist)
+                if lo <= d < hi and (series == "real" or annotation_series(a) == series)]
         return oks_ap(images, anns, res, keep, owners if matches else None)
 
     return ap_fn

@@ -37,6 +37,11 @@ def bin_index(distance_m, edges=None) -> np.ndarray:
     return assign_bins(distance_m, default_bin_edges() if edges is None else np.asarray(edges, float))
 
 
+def _check_choice(field: str, value, allowed) -> None:
+    if value not in allowed:
+        raise field_error(field, f"expected one of {', '.join(allowed)}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class PlaceConfig:
     """Everything that determines a placement run. Same config + same seed = same run.
@@ -68,10 +73,8 @@ class PlaceConfig:
             raise field_error("cutouts", f"expected 0..{self.characters} (at most characters), got {self.cutouts}")
         if self.sequences is not None and self.sequences < 1:
             raise field_error("sequences", f"expected at least 1, got {self.sequences}")
-        if self.cutout_source not in CUTOUT_SOURCES:
-            raise field_error("cutout_source", f"expected one of {', '.join(CUTOUT_SOURCES)}, got {self.cutout_source!r}")
-        if self.body not in BODIES:
-            raise field_error("body", f"expected one of {', '.join(BODIES)}, got {self.body!r}")
+        _check_choice("cutout_source", self.cutout_source, CUTOUT_SOURCES)
+        _check_choice("body", self.body, BODIES)
         if self.sequence_length is not None and self.sequence_length < 2:
             raise field_error("sequence_length", f"expected at least 2 frames, got {self.sequence_length}")
         if not 1 <= self.resort_intents <= 10:

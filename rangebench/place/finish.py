@@ -74,14 +74,15 @@ def finish_run(folder: Path, cfg: PlaceConfig, scene, protocol: str, frame_to_sc
                 "config_fingerprint": cfg.fingerprint(), "git_revision": runio.git_revision(),
                 "versions": runio.versions(), "size": [cam.width_px, cam.height_px], "fps": scene.fps,
                 "n_frames": n, "sequence_length": cfg.sequence_length or scene.sequence_length,
-                "sequences": sequences, "counts": counts, "series_counts": series_counts, "timings": timings, **(extra or {}),
+                "sequences": sequences, "counts": counts, "series_counts": series_counts, "timings": timings,
+                **(extra or {}),
                 "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     empty = [lab for lab, c in per_bin.items() if c["total"] == 0]
     if empty and warn_empty_bins:
         log.warning("distance bins without characters: %s", ", ".join(empty))
     summary = {"run": str(folder), "protocol": protocol, "scene": scene.name, "seed": cfg.seed, "n_frames": n,
-               "n_sequences": len(sequences), "n_annotations": len(anns), "counts": counts, "series_counts": series_counts,
-               "per_bin": per_bin,
+               "n_sequences": len(sequences), "n_annotations": len(anns), "counts": counts,
+               "series_counts": series_counts, "per_bin": per_bin,
                "empty_bins": empty, "recording": str(rrd) if rrd else None, "timings": timings}
     if extra and extra.get("clips"):
         summary["clips"] = extra["clips"]
