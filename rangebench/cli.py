@@ -20,7 +20,7 @@ app = typer.Typer(
 )
 
 # Order is the order of `rangebench --help`.
-COMMAND_MODULES = ("place", "eval", "view", "replay", "scenes", "avatars", "intent", "telemetry", "geometry",
+COMMAND_MODULES = ("place", "eval", "compare", "view", "replay", "scenes", "avatars", "intent", "telemetry", "geometry",
                    "detector_curve")
 
 for _name in COMMAND_MODULES:

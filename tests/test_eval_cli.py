@@ -69,12 +69,20 @@ def test_eval_outputs_follow_the_run_folder_contract(evaluated):
     from rangebench.detect import DetectorConfig
 
     assert metrics["stride"] == 1 and metrics["backend"] == DetectorConfig().backend
+    # every detection is matched to the near person or unmatched; the near one's all at 5-10 m
+    u = metrics["unmatched"]["overall"]
+    assert u["n_detections"] == res["n_detections"] and u["n_matched"] == 6
+    assert u["unmatched_per_frame"] == pytest.approx((res["n_detections"] - 6) / 6)
+    assert u["precision"] == pytest.approx(6 / res["n_detections"])
+    near_fp = next(b for b in metrics["unmatched"]["bins"] if b["bin"] == "5-10")
+    assert near_fp["n_matched"] == 6
     assert metrics["model"].endswith("yolo11n-pose.pt")
     with open(run / "metrics.csv") as f:
         table = list(csv.DictReader(f))
     assert len(table) == 5 * 2  # 5 bins x 2 series
     near = next(t for t in table if t["bin"] == "5-10" and t["series"] == "avatar")
     assert float(near["detection_rate"]) == 1.0 and near["detection_rate_ci_lo"] == "1"
+    assert float(near["bin_precision"]) == pytest.approx(near_fp["precision"])
     man = json.loads((run / "eval_manifest.json").read_text())
     assert man["complete"] and man["options"]["bins"] == BINS and man["git_revision"]
     assert man["detections_cache"]["key"]["stride"] == 1
@@ -159,3 +167,44 @@ def test_eval_closing_lines(evaluated):
                                    "within the bins",
                                    "keypoints with conf > 0.5 there: avatar 6.2 of 17 (50-60 m bin); cutout —",
                                    "figure /r/figure.png"]
+
+
+def test_compare_draws_two_evaluated_runs_labelled_by_what_produced_them(evaluated, tmp_path):
+    import shutil
+
+    from PIL import Image
+
+    _, run, _, _ = evaluated
+    a, b = tmp_path / "run_a", tmp_path / "run_b"
+    for d in (a, b):
+        shutil.copytree(run, d)
+    for d, extra in ((a, ()), (b, ("--precision", "f32"))):
+        r = run_cli("eval", "--run", d, "--bins", BINS, "--no-full-frame", "--no-rerun", "--no-intent", *extra,
+                    "--json", timeout=300)
+        assert r.returncode == 0, r.stderr
+    out = tmp_path / "cmp.png"
+    r = run_cli("compare", a, b, "--out", out, "--json", timeout=120)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    ma, mb = (json.loads((d / "metrics.json").read_text()) for d in (a, b))
+    assert mb["precision"] == "f32" and not mb["detections_cached"]
+    ra, rb = res["runs"]
+    assert ra["label"] == "run_a: yolo11n-pose.pt openvino auto, uniform 640/128 px @ 640"
+    assert rb["label"] == "run_b: yolo11n-pose.pt openvino f32, uniform 640/128 px @ 640"
+    assert res["bins"] == ["0-5", "5-10", "10-20", "20-30", "30+"]
+    for cur, m in ((ra, ma), (rb, mb)):
+        near = next(e for e in m["bins"] if e["bin"] == "5-10" and e["series"] == "avatar")
+        assert cur["series"]["avatar"]["detection_rate"][1] == near["detection_rate"] == 1.0
+        assert cur["series"]["avatar"]["visible_keypoints"][1] == pytest.approx(near["visible_keypoints"])
+        assert cur["series"]["cutout"]["detection_rate"][3] == 0.0
+        assert cur["series"]["cutout"]["d50_m"] == pytest.approx(20.0)
+        assert cur["overall_precision"] == pytest.approx(m["unmatched"]["overall"]["precision"])
+        assert cur["series"]["avatar"]["detection_rate"][0] is None  # empty bin: a gap, not a zero
+    assert Image.open(out).size == (1870, 616)
+    # other bins cannot share an axis: one line naming the file
+    r = run_cli("eval", "--run", b, "--bins", "0,10,30", "--no-full-frame", "--no-rerun", "--no-intent",
+                "--precision", "f32", timeout=300)
+    assert r.returncode == 0, r.stderr
+    r = run_cli("compare", a, b, "--out", tmp_path / "x.png", timeout=120)
+    assert r.returncode == 1 and str(b / "metrics.json") in r.stderr and "--bins" in r.stderr
+    assert r.stderr.strip().count("\n") == 0 and not (tmp_path / "x.png").exists()

@@ -119,6 +119,13 @@ def test_park_figure_png(tmp_path):
     out = park_figure(tmp_path / "f.png", bins, title="test", subtitle="every 3rd frame evaluated", threshold_range={"avatar": 12.5})
     im = Image.open(out)
     assert im.size == (1760, 572)
+    # with unmatched detections: a fourth panel
+    fp = {"overall": {"unmatched_per_frame": 0.4, "precision": 0.8},
+          "bins": [{"bin": "0-10", "unmatched_per_frame": 0.1, "unmatched_per_frame_ci": [0.0, 0.2], "precision": 0.9},
+                   {"bin": "20+", "unmatched_per_frame": 0.3, "unmatched_per_frame_ci": [0.1, 0.5],
+                    "precision": None}]}
+    out = park_figure(tmp_path / "g.png", bins, title="test", unmatched=fp)
+    assert Image.open(out).size == (2354, 572)
 
 
 def test_viewer_env_puts_a_working_ffmpeg_first_on_path():

@@ -34,7 +34,8 @@ def print_result(r: dict) -> None:
     tiling = r.get("tiling") or {"mode": "uniform"}
     tiles = f"tiles {r['tile_px']}/{r['overlap_px']} px" if tiling["mode"] == "uniform" else \
         f"adaptive tiles ({tiling['config']['goal']} goal, {tiling['mean_tiles_per_frame']} tiles/frame)"
-    c.print(f"[bold]{r['run']}[/]  {r['protocol']}  {Path(r['model']).name} ({r['backend']}), {tiles} "
+    c.print(f"[bold]{r['run']}[/]  {r['protocol']}  {Path(r['model']).name} ({r['backend']}, "
+            f"{r.get('precision', 'auto')}), {tiles} "
             f"@ imgsz {r['imgsz']}, {r['stride_note']}{cached}")
     c.print(f"{r['n_frames_evaluated']} frames, {r['n_detections']} detections, {r['n_characters']} "
             f"character-sequences; intent: {r['intent']}")
@@ -60,6 +61,8 @@ def print_result(r: dict) -> None:
                   f"{_f(ci[0], 1)}–{_f(ci[1], 1)} m" if ci[0] is not None and math.isfinite(ci[0]) else "—",
                   str(v["n_characters"]))
     c.print(t)
+    if r.get("unmatched"):
+        c.print(unmatched_table(r["unmatched"]))
     c.print(f"outputs in {r['run']}: {', '.join(r['outputs'])}  ({r['timings']['total_s']:.1f} s)")
     c.print()
     for line in closing_lines(r):
@@ -114,6 +117,22 @@ def tiling_config(tiling: str, goal: str, max_range_m: float | None):
     return AdaptiveConfig(goal=goal, max_range_m=max_range_m)
 
 
+def unmatched_table(u: dict) -> Table:
+    """Unmatched detections per frame and precision by the range of the detections' foot point."""
+    t = Table(title="Unmatched detections (no placed character at IoU >= 0.3), by the range of their foot point",
+              title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("bin m", "detections", "matched", "unmatched / frame", "precision"):
+        t.add_column(col, justify="right", no_wrap=True)
+    for e in u["bins"]:
+        if e["n_detections"]:
+            t.add_row(e["bin"], str(e["n_detections"]), str(e["n_matched"]), _ci(e, "unmatched_per_frame"),
+                      _ci(e, "precision"))
+    o = u["overall"]
+    t.add_row("all", str(o["n_detections"]), str(o["n_matched"]), _ci(o, "unmatched_per_frame"), _ci(o, "precision"),
+              end_section=False, style="bold")
+    return t
+
+
 def register(app: typer.Typer) -> None:
     # The option defaults are the detect module's config defaults (one source of truth).
     from rangebench.detect.backend import DetectorConfig
@@ -143,6 +162,9 @@ def register(app: typer.Typer) -> None:
                                                "range (furthest range at <= 1.25x uniform's compute)."),
         max_range_m: float = typer.Option(None, "--max-range-m", help="With --tiling adaptive: rows whose ground "
                                                                       "lies beyond this slant range are not swept."),
+        precision: str = typer.Option(D.precision, "--precision",
+                                      help="auto | f32 | int8 (OpenVINO only; int8 is quantised once on "
+                                           "frames of this run's video and cached)."),
         conf: float = typer.Option(D.conf, "--conf", help="Detection score threshold."),
         batch: int = typer.Option(D.batch, "--batch", help="Tiles per model call."),
         stride: int = typer.Option(1, "--stride", help="Evaluate every K-th frame (quick CPU runs)."),
@@ -172,7 +194,7 @@ def register(app: typer.Typer) -> None:
         except ValueError as e:
             raise RangebenchError(f"--tile/--overlap: {e}") from None
         det = DetectorConfig(model=model, backend=backend, imgsz=imgsz, conf=conf, batch=batch,
-                             trust_model_code=trust_model_code)
+                             trust_model_code=trust_model_code, precision=precision)
         opts = EvalOptions(run=Path(run), bins=bins, detector=det, tiles=tiles,
                            tiling=tiling_config(tiling, adaptive_goal, max_range_m), stride=stride, protocol=protocol,
                            intent_model=intent_model, intent=intent, rerun=not no_rerun, seed=seed,

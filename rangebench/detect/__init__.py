@@ -9,10 +9,13 @@ Public API::
     for i, dets in sweep_video(det, "composite.mp4", TileConfig(), stride=2): ...
 
 - ``DetectorConfig(model=None, backend="openvino"|"torch"|"onnx", imgsz=640, conf=0.25,
-  iou=0.6, batch=8, device="cpu", precision="auto"|"f32", threads=None)``; ``load_detector(cfg) -> PoseDetector``. A missing
+  iou=0.6, batch=8, device="cpu", precision="auto"|"f32"|"int8", threads=None)``; ``load_detector(cfg) -> PoseDetector``. A missing
   model is a ``RangebenchError`` naming it (checked before ultralytics, which would try
   to download). ONNX/OpenVINO exports of ``.pt`` weights are made once and cached in
   ``rangebench.env.cache_dir()/models/<sha256[:16]>-<imgsz>/``.
+- ``load_sweep_detector(cfg, tile_cfg, videos)``: the same, and for ``precision="int8"``
+  an INT8 OpenVINO model quantised (NNCF, once) on tiles of frames spread over
+  ``videos``, cached in ``cache_dir()/models/int8-<weights sha[:16]>-<calibration sha[:16]>/``.
 - ``PoseDetector.predict(images) -> list[PoseDetections]``: batched, image coordinates.
 - ``TileConfig(tile_px=640, overlap_px=128, full_frame=True, full_frame_imgsz=1280,
   merge_iou=0.5, ...)``; tile size and model input size are separate
@@ -51,6 +54,16 @@ from rangebench.runfolder import from_coco_results, to_coco_results
 
 __all__ = [
     "BACKENDS", "DetectorConfig", "PoseDetector", "TileConfig", "default_weights", "fits_in_tile",
-    "from_coco_results", "load_detector", "merge_detections", "prepare_frame", "run_prepared", "sweep_frame",
-    "sweep_plan", "sweep_video", "tile_grid", "to_coco_results",
+    "from_coco_results", "load_detector", "load_sweep_detector", "merge_detections", "prepare_frame", "run_prepared",
+    "sweep_frame", "sweep_plan", "sweep_video", "tile_grid", "to_coco_results",
 ]
+
+
+def load_sweep_detector(cfg: DetectorConfig, tile_cfg: TileConfig, videos) -> PoseDetector:
+    """``load_detector(cfg)``; with ``precision="int8"`` the INT8 model calibrated on frames
+    of ``videos`` (the footage about to be swept; ``detect.int8``)."""
+    if cfg.precision != "int8":
+        return load_detector(cfg)
+    from rangebench.detect.int8 import load_int8_detector
+
+    return load_int8_detector(cfg, list(videos), tile_cfg)

@@ -29,6 +29,7 @@ from rangebench.types import PoseDetections
 log = logging.getLogger(__name__)
 
 BACKENDS = ("torch", "onnx", "openvino")
+PRECISIONS = ("auto", "f32", "int8")
 DEFAULT_WEIGHTS = "yolo11n-pose.pt"
 PAD_VALUE = 114  # ultralytics' letterbox grey
 
@@ -46,8 +47,9 @@ class DetectorConfig:
     CPU; ``torch`` runs the weights as they are. ``imgsz``: model input side for tiles. ``conf``/``iou``:
     score threshold and NMS IoU. ``batch``: tiles per forward call. ``precision``:
     ``"auto"`` lets OpenVINO choose (bf16 on CPUs with AMX/AVX512-BF16, about 2.5x faster
-    than f32 there, scores within ~0.01), ``"f32"`` forces full precision; torch and ONNX
-    always run f32. ``threads``: torch CPU threads; ``None`` takes ``OMP_NUM_THREADS``
+    than f32 there, scores within ~0.01), ``"f32"`` forces full precision, ``"int8"`` runs
+    an INT8 model quantised on calibration frames (OpenVINO only; ``detect.int8``); torch
+    and ONNX always run f32. ``threads``: torch CPU threads; ``None`` takes ``OMP_NUM_THREADS``
     when the user set it, else 1 (ultralytics' own default, and on a shared CPU two
     OpenMP threads were 5-15x slower than one here); OpenVINO and ONNX Runtime manage
     their own threads. ``trust_model_code``: load a ``.pt`` even when it needs code to
@@ -68,10 +70,12 @@ class DetectorConfig:
     def __post_init__(self):
         if self.threads is not None and int(self.threads) < 1:
             raise field_error("threads", f"expected >= 1, got {self.threads}")
-        if self.precision not in ("auto", "f32"):
-            raise RangebenchError(f"precision: expected 'auto' or 'f32', got {self.precision!r}")
+        if self.precision not in PRECISIONS:
+            raise field_error("precision", f"expected one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if self.backend not in BACKENDS:
             raise field_error("backend", f"expected one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if self.precision == "int8" and self.backend != "openvino":
+            raise field_error("precision", f"int8 needs the openvino backend, got {self.backend!r}")
         if int(self.imgsz) < 32 or int(self.imgsz) % 32:
             raise field_error("imgsz", f"expected a multiple of 32 (>= 32), got {self.imgsz}")
         if not 0 <= self.conf < 1 or not 0 < self.iou <= 1:
@@ -199,6 +203,7 @@ class PoseDetector:
         self.model_path = model_path
         self.weights_path = weights_path
         self.format = model_format(model_path)
+        self.calibration_key: str | None = None  # INT8: sha256 of the calibration set it was quantised on
         self._backend = backend
         self._ov_u8 = None  # OpenVINO streams taking uint8 NHWC directly, set by load_detector
         self.stride = int(max(getattr(backend, "stride", 32), 32))
@@ -327,6 +332,21 @@ class PoseDetector:
         return out
 
 
+def read_openvino_model(path: Path):
+    """The ``openvino.Model`` of an OpenVINO folder or ``.xml`` file (for quantisation)."""
+    import openvino as ov
+
+    xml = path if path.is_file() else next(path.glob("*.xml"))
+    return ov.Core().read_model(str(xml))
+
+
+def save_openvino_model(model, xml_path: Path) -> None:
+    """Write an ``openvino.Model`` as ``xml_path`` + its ``.bin`` (weights kept as they are)."""
+    import openvino as ov
+
+    ov.save_model(model, str(xml_path), compress_to_fp16=False)
+
+
 def _openvino_u8(path: Path, precision: str):
     """The OpenVINO model compiled to take uint8 (B, H, W, 3) RGB and do the float
     conversion, scaling and NHWC -> NCHW inside the graph (fused into the first layers;
@@ -382,19 +402,33 @@ class _OpenVINOStreams:
         return out
 
 
-def load_detector(cfg: DetectorConfig | None = None) -> PoseDetector:
+def _model_paths(cfg: DetectorConfig, weights: Path, exported: Path | None) -> tuple[Path, Path]:
+    """(the model that runs, the file ultralytics loads for it): the export for a
+    ``.pt`` on another backend, a checked copy of a ``.pt`` run on torch, ``exported``."""
+    fmt = model_format(weights)
+    if cfg.precision == "int8" and exported is None:
+        raise field_error("precision", "int8 needs calibration frames: load it with "
+                                       "rangebench.detect.int8.load_int8_detector(cfg, videos)")
+    if exported is not None:
+        return exported, exported
+    if fmt == "torch" and cfg.backend != "torch":
+        path = exported_model(weights, cfg.backend, cfg.imgsz, cfg.trust_model_code)
+        return path, path
+    if fmt == "torch":  # ultralytics unpickles a checked copy (same bytes), never the file itself
+        return weights, safe_checkpoint(weights, trust_code=cfg.trust_model_code, what="pose model")
+    if fmt != cfg.backend:
+        log.warning("%s is a %s model; running it on %s (backend %r ignored)", weights, fmt, fmt, cfg.backend)
+    return weights, weights
+
+
+def load_detector(cfg: DetectorConfig | None = None, *, exported: Path | None = None) -> PoseDetector:
     """Load the pose model of ``cfg`` (exporting ``.pt`` weights to ONNX/OpenVINO once when
-    asked). A missing or unreadable model is one ``RangebenchError`` naming the file."""
+    asked). ``exported``: a derived model of ``cfg.model`` to run instead (the INT8 one
+    that ``detect.int8.load_int8_detector`` makes). A missing or unreadable model is one
+    ``RangebenchError`` naming the file."""
     cfg = cfg or DetectorConfig()
     weights = resolve_model(cfg.model)
-    fmt = model_format(weights)
-    path = load_path = weights
-    if fmt == "torch" and cfg.backend != "torch":
-        path = load_path = exported_model(weights, cfg.backend, cfg.imgsz, cfg.trust_model_code)
-    elif fmt == "torch":  # ultralytics unpickles a checked copy (same bytes), never the file itself
-        load_path = safe_checkpoint(weights, trust_code=cfg.trust_model_code, what="pose model")
-    elif fmt != "torch" and fmt != cfg.backend:
-        log.warning("%s is a %s model; running it on %s (backend %r ignored)", weights, fmt, fmt, cfg.backend)
+    path, load_path = _model_paths(cfg, weights, exported)
     import torch
     from ultralytics.nn.autobackend import AutoBackend
 
@@ -415,6 +449,7 @@ def load_detector(cfg: DetectorConfig | None = None) -> PoseDetector:
         raise RangebenchError(f"{path}: a {task} model, not a pose model")
     det = PoseDetector(cfg, path, weights, backend)
     if det.format == "openvino":
+        # an INT8 graph takes the same hint as "auto": its int8 layers stay int8, the rest may run bf16
         det._ov_u8 = _OpenVINOStreams(_openvino_u8(path, cfg.precision))
     log.info("pose model %s (%s) loaded", path, det.format)
     return det

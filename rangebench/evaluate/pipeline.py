@@ -24,7 +24,7 @@ from rangebench.binning import parse_bins
 from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import IOU_MATCH
-from rangebench.evaluate.metrics import FrameMatch, annotation_series, bin_table, elevation_split
+from rangebench.evaluate.metrics import FrameMatch, annotation_series, bin_table, elevation_split, match_frames
 from rangebench.runfolder import (
     DETECTIONS,
     EVAL_MANIFEST,
@@ -169,9 +169,9 @@ def _sweep(run: RunFolder, det_cfg, tile_cfg, frames: list[int], show_progress: 
            tiler=None) -> dict[int, PoseDetections]:
     """Run the tiled sweep over the evaluated frames of every clip (``tiler``: adaptive
     layouts per frame, ``detect.adaptive``)."""
-    from rangebench.detect import load_detector, sweep_video
+    from rangebench.detect import load_sweep_detector, sweep_video
 
-    detector = load_detector(det_cfg)
+    detector = load_sweep_detector(det_cfg, tile_cfg, [c.path for c in run.clips])
     out: dict[int, PoseDetections] = {}
     for clip in run.clips:
         local = [f - clip.frame_offset for f in frames if clip.frame_offset <= f < clip.frame_offset + clip.n_frames]
@@ -236,6 +236,32 @@ def _row_intent(r: dict, clf, seq_intent, series_frames, dets_by_frame) -> None:
 
 # ----------------------------------------------------------------------------- outputs
 
+def unmatched_summary(run: RunFolder, dets: dict[int, PoseDetections], matches: dict[int, FrameMatch],
+                      frames: list[int], edges: np.ndarray, opts: EvalOptions) -> dict | None:
+    """Unmatched detections per frame and precision per bin and overall
+    (``evaluate.unmatched``); None without ground truth. Its own seeded generator, so
+    the other intervals do not change with it."""
+    from rangebench.evaluate.unmatched import ground_range_fn, matched_detections, unmatched_table
+
+    if run.gt is None:
+        return None
+    if not matches:  # resort: matching is only needed here
+        matches = match_frames(run.gt, dets, frames, opts.iou_min)
+    rng = np.random.default_rng([int(opts.seed), 11])
+    return unmatched_table(dets, matched_detections(matches), frames, edges, ground_range_fn(run.camera, run.poses),
+                           rng, opts.n_boot, opts.iou_min)
+
+
+def add_unmatched_columns(table: list[dict], unmatched: dict | None) -> None:
+    """Copy each bin's unmatched detections per frame and precision (all series together:
+    an unmatched detection has no series) onto that bin's rows as ``bin_*`` columns."""
+    by_bin = {b["bin"]: b for b in (unmatched or {}).get("bins", [])}
+    for e in table:
+        b = by_bin.get(e["bin"], {})
+        e["bin_unmatched_per_frame"] = b.get("unmatched_per_frame", math.nan)
+        e["bin_precision"] = b.get("precision", math.nan)
+
+
 def _ap_function(run: RunFolder, frames: list[int], results: list[dict], matches: dict[int, FrameMatch]):
     """``ap_fn(lo, hi, series)`` for ``bin_table``: OKS AP of the evaluated frames'
     annotations whose own distance is in the bin (and source is the series).
@@ -266,6 +292,20 @@ def _ap_function(run: RunFolder, frames: list[int], results: list[dict], matches
         return oks_ap(images, anns, res, keep, owners if matches else None)
 
     return ap_fn
+
+
+def precision_note(det_cfg) -> str:
+    """What ``--precision`` ran: OpenVINO's choice, strict f32, or the INT8 recipe."""
+    if det_cfg.precision == "int8":
+        from rangebench.detect.int8 import CALIB_FRAMES, CALIB_SAMPLES
+
+        return (f"int8 (NNCF post-training quantisation on {CALIB_SAMPLES} tiles/full-frame inputs "
+                f"from {CALIB_FRAMES} frames of this run's video)")
+    if det_cfg.backend != "openvino":
+        return "f32"
+    if det_cfg.precision == "f32":
+        return "f32"
+    return "auto (OpenVINO's choice: bf16 on CPUs with AMX/AVX512-BF16, else f32)"
 
 
 def stride_note(stride: int) -> str:
@@ -328,12 +368,15 @@ def run_eval(opts: EvalOptions) -> dict:
     table, summary = bin_table(scored.rows, edges, np.random.default_rng(opts.seed), opts.n_boot,
                                _ap_function(run, frames, results, scored.matches))
     by_elevation = elevation_split(scored.rows, edges, np.random.default_rng([opts.seed, 1]), opts.n_boot)
+    unmatched = unmatched_summary(run, tracked.dets, scored.matches, frames, edges, opts)
+    add_unmatched_columns(table, unmatched)
     clock.lap("bins_s")
     result = _result(run, protocol.name, opts, det_cfg, tile_cfg, key, frames, results, scored, cached, tracker,
                      intent_note, edges, table, summary)
     result["by_view_elevation"] = by_elevation
     if tiler is not None:  # uniform runs keep today's metrics.json exactly
         result["tiling"] = _tiling_summary(tiler, frames)
+    result["unmatched"] = unmatched
     _write_outputs(run, out, opts, result, scored, tracked.dets, frames, table, summary, det_cfg, tile_cfg, clock,
                    tiler)
     _write_manifest(out, opts, key, tracker, intent_note, cached, det_cfg, tile_cfg, result, scale)
@@ -351,14 +394,19 @@ def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: 
     (detections, per-unit timings or None)."""
     from rangebench.evaluate.shard import cached_detector, sweep_serial, sweep_sharded
 
+    exported = None
+    if det_cfg.precision == "int8":  # quantised once, on all the run's clips (detect.int8)
+        from rangebench.detect.int8 import int8_model
+
+        exported = str(int8_model(det_cfg, [c.path for c in run.clips], tile_cfg)[0])
     if opts.workers is not None and opts.workers.parallel:
         if tiler is not None:
             raise RangebenchError("--tiling adaptive runs in one process for now; leave out --workers")
-        cached_detector(det_cfg)  # a model that does not load is one line before any unit runs
+        cached_detector(det_cfg, exported)  # a model that does not load is one line before any unit runs
         return sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress)
     if tiler is not None:
         return _sweep(run, det_cfg, tile_cfg, frames, opts.progress, tiler), None
-    cached_detector(det_cfg)
+    cached_detector(det_cfg, exported)
     return sweep_serial(run, det_cfg, tile_cfg, frames, key, opts.progress), None
 
 
@@ -417,6 +465,7 @@ def _result(run, protocol: str, opts, det_cfg, tile_cfg, key, frames, results, s
         "run": str(run.path), "protocol": protocol, "stride": stride,
         "stride_note": stride_note(stride),
         "model": key["model"], "backend": det_cfg.backend, "imgsz": det_cfg.imgsz,
+        "precision": det_cfg.precision, "precision_note": precision_note(det_cfg),
         "tile_px": tile_cfg.tile_px, "overlap_px": tile_cfg.overlap_px, "full_frame": tile_cfg.full_frame,
         "iou_min": opts.iou_min, "bins_spec": opts.bins, "bin_edges_m": [float(e) for e in edges],
         "n_frames_evaluated": len(frames), "n_detections": len(results), "n_characters": len(scored.rows),
@@ -435,13 +484,14 @@ def _write_outputs(run, out: Path, opts, result, scored: Scored, dets, frames, t
     stride = int(opts.stride)
     crossing = {s: v["drop_below_range_m"] for s, v in summary["series"].items()}
     park_figure(out / "figure.png", _plain(table),
-                title=f"{run.path.name}: {result['protocol']}, {Path(result['model']).name} ({det_cfg.backend}), "
+                title=f"{run.path.name}: {result['protocol']}, {Path(result['model']).name} ({det_cfg.backend}"
+                      f"{'' if det_cfg.precision == 'auto' else ', ' + det_cfg.precision}), "
                       + (f"tiles {tile_cfg.tile_px}px @ {det_cfg.imgsz}" if tiler is None else
                          f"adaptive tiles ({tiler.cfg.goal} goal) @ {det_cfg.imgsz}"),
                 subtitle="" if stride == 1 else stride_note(stride),
                 intent_note=None if result["intent"] == "ok" else result["intent"], threshold_range=crossing,
                 threshold_ci={s: v["drop_below_range_ci_m"] for s, v in summary["series"].items()},
-                intent_footnote=_static_footnote(scored.rows))
+                intent_footnote=_static_footnote(scored.rows), unmatched=_plain(result["unmatched"]))
     clock.lap("figure_s")
     outputs = ["detections.json", "tracks.json", "metrics.csv", "metrics.json", "figure.png", "eval_manifest.json"]
     if opts.rerun:

@@ -58,29 +58,33 @@ def load_detections(path: Path) -> dict[int, PoseDetections]:
 _detector: dict = {}
 
 
-def cached_detector(det_cfg):
+def cached_detector(det_cfg, exported: str | None = None):
     """The detector of ``det_cfg`` in this process, loaded once (a serial sweep loads it
-    here before its first unit, so a bad model file is one clear line up front)."""
+    here before its first unit, so a bad model file is one clear line up front).
+    ``exported``: the INT8 model of ``precision="int8"`` (``detect.int8.int8_model``);
+    later calls without it reuse the loaded one."""
     from rangebench.detect import load_detector
 
     key = repr(det_cfg)
-    if _detector.get("key") != key:
+    if _detector.get("key") != key or (exported is not None and _detector.get("exported") != exported):
         _detector.clear()
-        _detector.update(key=key, detector=load_detector(det_cfg))
+        _detector.update(key=key, exported=exported,
+                         detector=load_detector(det_cfg, exported=Path(exported) if exported else None))
     return _detector["detector"]
 
 
 def sweep_frame_range(det_cfg, tile_cfg, clip_path: str, local_frames: list[int], frame_offset: int,
-                      out_path: str) -> dict:
+                      exported: str | None, out_path: str) -> dict:
     """Worker side: sweep ``local_frames`` of one clip (its own decode, its own detector,
-    the worker's thread count) and store their detections under global frame indices."""
+    the worker's thread count) and store their detections under global frame indices.
+    ``exported``: the INT8 model that ``sweep_sharded`` quantised for ``precision="int8"``."""
     from rangebench.detect import sweep_video
     from rangebench.schedule import worker_threads
 
     if det_cfg.threads is None and worker_threads():
         det_cfg = replace(det_cfg, threads=worker_threads())
     t0 = time.perf_counter()
-    detector = cached_detector(det_cfg)
+    detector = cached_detector(det_cfg, exported)
     setup_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     out = {frame_offset + int(i): d for i, d in sweep_video(detector, clip_path, tile_cfg,
@@ -96,7 +100,7 @@ def _key_dir(run_path: Path, key: dict) -> Path:
     return run_path / SWEEP_DIR / digest
 
 
-def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path) -> list:
+def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path, exported: str | None = None) -> list:
     """``schedule.Unit`` s of ``SWEEP_UNIT_FRAMES`` evaluated frames within one clip each."""
     from rangebench.schedule import Unit
 
@@ -107,7 +111,7 @@ def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path) -> li
             chunk = local[a:a + SWEEP_UNIT_FRAMES]
             g0, g1 = chunk[0] + clip.frame_offset, chunk[-1] + clip.frame_offset
             units.append(Unit(f"frames {g0}-{g1}", sweep_frame_range,
-                              (det_cfg, tile_cfg, str(clip.path), chunk, clip.frame_offset,
+                              (det_cfg, tile_cfg, str(clip.path), chunk, clip.frame_offset, exported,
                                str(unit_dir / f"frames_{g0:07d}.npz")), len(chunk)))
     return units
 
@@ -121,7 +125,12 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
     unit_dir = _key_dir(run.path, key)
     unit_dir.mkdir(parents=True, exist_ok=True)
     runio.write_json_atomic(unit_dir / "key.json", key)  # what these unit files were swept with
-    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir)
+    exported = None
+    if det_cfg.precision == "int8":  # quantised once here, on all the run's clips, not by each worker
+        from rangebench.detect.int8 import int8_model
+
+        exported = str(int8_model(det_cfg, [c.path for c in run.clips], tile_cfg)[0])
+    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir, exported)
     todo = [u for u in units if not Path(u.args[-1]).exists()]
     label = f"sweep on {workers.label()}"
     with progress.task(f"{label} (0/{len(todo)} units)", total=len(frames), enabled=show_progress) as bar:

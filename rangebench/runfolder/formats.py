@@ -15,7 +15,8 @@ from rangebench.types import PoseDetections
 METRICS_CSV_COLUMNS = ("bin", "lo_m", "hi_m", "series", "n_characters", "n_frames", "mean_distance_m",
                        "detection_rate", "detection_rate_ci", "visible_keypoints", "visible_keypoints_ci",
                        "n_with_keypoints", "oks_mean", "oks_ap", "oks_ap50", "intent_accuracy",
-                       "intent_accuracy_ci", "n_intent", "c10_mean", "acc_at_c10_0.8", "coverage_c10_0.8")
+                       "intent_accuracy_ci", "n_intent", "c10_mean", "acc_at_c10_0.8", "coverage_c10_0.8",
+                       "bin_unmatched_per_frame", "bin_precision")
 
 
 def metrics_csv(table: list[dict]) -> str:

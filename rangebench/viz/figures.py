@@ -27,13 +27,15 @@ def _series_arrays(bins: list[dict], series: str, key: str):
 
 def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle: str = "",
                 intent_note: str | None = "no intent model", threshold_range: dict | None = None,
-                threshold_ci: dict | None = None, intent_footnote: str | None = None) -> Path:
+                threshold_ci: dict | None = None, intent_footnote: str | None = None,
+                unmatched: dict | None = None) -> Path:
     """Three panels like the paper's Park figure: detection rate, visible keypoints and
     intent accuracy per distance bin, one line per source series with 95% bootstrap
     intervals; empty bins are gaps. ``subtitle``: e.g. the stride note. ``threshold_range``: series -> range (m) where the
     detection rate drops below 0.5, drawn as a marker on the first panel and, with its
     95% interval from ``threshold_ci`` (series -> [lo, hi]), named in the legend;
-    ``intent_footnote``: a line under the intent panel (e.g. why a series has no intent)."""
+    ``intent_footnote``: a line under the intent panel (e.g. why a series has no intent).
+    ``unmatched``: eval's unmatched-detections summary (``evaluate.unmatched``), drawn as a fourth panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -42,7 +44,9 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
     labels = list(dict.fromkeys(b["bin"] for b in bins))
     series = list(dict.fromkeys(b["series"] for b in bins))
     x = np.arange(len(labels))
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), layout="constrained")
+    fp_bins = [b for b in (unmatched or {}).get("bins", []) if b["bin"] in labels]
+    n_panels = 4 if fp_bins else 3
+    fig, axes = plt.subplots(1, n_panels, figsize=(16 if n_panels == 3 else 21.4, 5.2), layout="constrained")
     panels = [("detection_rate", "detection rate (IoU >= 0.3)", (-0.03, 1.12)),
               ("visible_keypoints", "keypoints with conf > 0.5 (of 17)", (-0.5, 17.5)),
               ("intent_accuracy", "intent accuracy", (-0.03, 1.05))]
@@ -76,6 +80,7 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
 
             ax.text(0.5, 0.03, textwrap.fill(intent_footnote, 48), transform=ax.transAxes, ha="center",
                     va="bottom", fontsize=8.5, color="0.35")
+    fp_legend = unmatched_panel(axes[3], fp_bins, labels, unmatched["overall"]) if fp_bins else ([], [])
     axes[0].axhline(0.5, color="0.5", lw=0.8, ls="--")
     # characters per bin, per series, along the top of the first panel: how much each marker rests on
     for row, s in enumerate(series):
@@ -89,6 +94,7 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
                  transform=axes[0].transAxes)
     d50_markers(axes[0], threshold_range or {}, bins)
     handles, names = axes[0].get_legend_handles_labels()
+    handles, names = handles + fp_legend[0], names + fp_legend[1]
     handles, names = handles + _key_handles(axes), names + [h.get_label() for h in _key_handles(axes)]
     # one legend under the panels, so that it never hides a marker
     fig.legend(handles, names, loc="outside lower center", ncol=min(max(len(names), 1), 2), fontsize=10, frameon=False)
@@ -169,6 +175,39 @@ def _d50_text(series: str, ranges: dict | None, cis: dict | None) -> str:
     ci = (cis or {}).get(series) or [None, None]
     ok = all(v is not None and np.isfinite(v) for v in ci)
     return f", D50 {r:.0f} m" + (f" [{ci[0]:.0f}-{ci[1]:.0f}]" if ok else "")
+
+
+def unmatched_panel(ax, fp_bins: list[dict], labels: list[str], overall: dict) -> tuple[list, list[str]]:
+    """Unmatched detections per frame (left axis, 95% intervals) and precision (right axis)
+    per bin of the detections' own foot range, on the figure's bin axis; returns the
+    legend handles and names."""
+    x = np.arange(len(labels))
+    by = {b["bin"]: b for b in fp_bins}
+    val = lambda b, k: math.nan if b is None or b.get(k) is None else float(b[k])  # noqa: E731
+    u = np.array([val(by.get(lb), "unmatched_per_frame") for lb in labels])
+    ci = np.array([by[lb].get("unmatched_per_frame_ci") or [math.nan] * 2 if lb in by else [math.nan] * 2
+                   for lb in labels], float).reshape(-1, 2)
+    ci = np.where(np.isfinite(ci), ci, np.nan)
+    p = np.array([val(by.get(lb), "precision") for lb in labels])
+    err = np.abs(np.stack([u - ci[:, 0], ci[:, 1] - u]))
+    ax.errorbar(x, u, yerr=np.where(np.isfinite(err), err, 0), color="tab:red", marker="D", ms=5, lw=1.6,
+                capsize=3, label="unmatched detections / frame")
+    ax.set_xticks(x, labels, rotation=45, ha="right")
+    ax.set_xlim(-0.6, len(labels) - 0.4)
+    ax.set_xlabel("slant range to the detection's foot point (m)")
+    ax.set_ylabel("unmatched detections per frame", color="tab:red")
+    ax.set_ylim(bottom=0, top=max(0.1, float(np.nanmax(np.r_[ci[:, 1], u, 0.0])) * 1.15))
+    ax.grid(alpha=0.3)
+    ax2 = ax.twinx()
+    ax2.plot(x, p, color="0.25", marker="o", ms=4, lw=1.2, ls="--", label="precision (matched / all)")
+    ax2.set_ylim(-0.03, 1.05)
+    ax2.set_ylabel("precision (matched / all detections)", color="0.25")
+    per_frame, prec = overall.get("unmatched_per_frame"), overall.get("precision")
+    ax.set_title("all frames: " + ("—" if per_frame is None else f"{per_frame:.2f}") + " unmatched/frame, precision "
+                 + ("—" if prec is None else f"{prec:.2f}"), fontsize=9)
+    h1, n1 = ax.get_legend_handles_labels()
+    h2, n2 = ax2.get_legend_handles_labels()
+    return h1 + h2, n1 + n2
 
 
 def _range_to_x(r_m: float, bins: list[dict]) -> float:
