@@ -34,11 +34,11 @@ def load_metrics(run_dir: str | Path) -> dict:
 
 def tiling_label(m: dict) -> str:
     """``uniform 640/128 px @ 640`` or ``adaptive (speed)``, from a metrics document."""
-    tiling = m.get("tiling") or "uniform"
-    if tiling == "uniform":
+    tiling = m.get("tiling") or {"mode": "uniform"}  # eval writes it only for adaptive runs
+    if tiling.get("mode", "uniform") == "uniform":
         return f"uniform {m.get('tile_px')}/{m.get('overlap_px')} px @ {m.get('imgsz')}"
-    goal = m.get("adaptive_goal")
-    return f"{tiling} ({goal})" if goal else str(tiling)
+    goal = (tiling.get("config") or {}).get("goal")
+    return f"{tiling['mode']} ({goal} goal) @ {m.get('imgsz')}" if goal else str(tiling["mode"])
 
 
 def run_label(m: dict) -> str:
