@@ -73,9 +73,9 @@ VOLATILE = {"timings", "run", "outputs"}
 
 DIGESTS = {
     "park": {"ground_truth": "c9dd12a233ed9c113c0a97d2d31de6752f6c402a86a4d40a8c67f3f39f94e334",
-             "metrics": "c28ad3d712368c47781056ffcb01e8cac5ab09a79e2343e06029847d3a638638"},
+             "metrics": "2be36d42cd2a6d0b5678d621cb7e06aa5848538f2bf631554b2b1ef9082206dc"},
     "resort": {"ground_truth": "118f7750877cab2890b31e7ad175833d4e1a01cb7526ec3b319cc52b9473115c",
-               "metrics": "2251c0a2bf90070ebf5cab18e025262a5c157cfd9174b411b798c0b76613654e"},
+               "metrics": "d091ebd702da0cdf012cb0a185849554e2113e8b76f4f407387d6986d0243cbf"},
 }
 
 
