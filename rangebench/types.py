@@ -44,6 +44,10 @@ INTENTS: tuple[str, ...] = (
     "affection", "come to me", "dancing", "disapproval", "enthusiastic",
     "go away", "happy to see you", "laughing", "surprise", "we have a deal",
 )
+# "Not signalling": walking, standing, idling, looking around, shrugging, stretching.
+# A motion or placement may carry it; classifiers that know it list it in their classes.
+NONE_INTENT = "none"
+CLASSES: tuple[str, ...] = INTENTS + (NONE_INTENT,)
 
 
 def _as_array(name: str, value, shape: tuple, dtype=np.float64) -> np.ndarray:
@@ -205,8 +209,8 @@ class Motion:
             raise ValueError("a motion needs at least one frame")
         if not self.fps > 0:
             raise ValueError(f"fps must be > 0, got {self.fps}")
-        if self.intent is not None and self.intent not in INTENTS:
-            raise ValueError(f"intent must be one of {', '.join(INTENTS)}; got {self.intent!r}")
+        if self.intent is not None and self.intent not in CLASSES:
+            raise ValueError(f"intent must be one of {', '.join(CLASSES)}; got {self.intent!r}")
         for name, arr in (("global_orient", go), ("body_pose", bp), ("transl", tr), ("betas", betas)):
             if not np.isfinite(arr).all():
                 raise ValueError(f"{name} has non-finite values")
@@ -256,8 +260,8 @@ class Placement:
     def __post_init__(self):
         if self.source not in ("avatar", "cutout"):
             raise ValueError(f"source must be 'avatar' or 'cutout', got {self.source!r}")
-        if not (self.intent is None and self.static) and self.intent not in INTENTS:
-            raise ValueError(f"intent must be one of {', '.join(INTENTS)}; got {self.intent!r}")
+        if not (self.intent is None and self.static) and self.intent not in CLASSES:
+            raise ValueError(f"intent must be one of {', '.join(CLASSES)}; got {self.intent!r}")
         if self.static and self.source != "cutout":
             raise ValueError("only a cutout can be static")
         series = self.series or ("avatar" if self.source == "avatar" else "cutout")

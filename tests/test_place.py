@@ -399,3 +399,27 @@ def test_default_run_places_real_static_cutouts(env):
                                              if d.name.startswith("real_")}
     man = json.loads((env / "real" / "manifest.json").read_text())
     assert man["series_counts"] == {"real cutout": 2, "avatar": 1}
+
+
+def test_motion_folder_drives_avatars_and_ground_truth(env, tiny_run):
+    """``--motions DIR``: avatars play the folder's clips (a real CMU salsa BVH here) and
+    the ground truth follows those bodies, not the procedural library's."""
+    import shutil
+    from pathlib import Path
+
+    from rangebench.place.run import run_place
+
+    folder = env / "mocap"
+    folder.mkdir()
+    src = Path(__file__).resolve().parent.parent / "avatars" / "motions" / "cmu-salsa" / "61_05.bvh.gz"
+    shutil.copy(src, folder / "dancing_salsa.bvh.gz")
+    run_place(_cfg(env, motions=str(folder)), env / "run_mocap", show_progress=False)
+    pl = json.loads((env / "run_mocap" / "placements.json").read_text())["placements"]
+    assert [p["intent"] for p in pl] == ["dancing"] * 3
+    gt, base = _gt(env / "run_mocap"), _gt(tiny_run["folder"])
+    kp = {(a["image_id"], a["character_id"]): np.reshape(a["keypoints"], (17, 3)) for a in gt["annotations"]}
+    kb = {(a["image_id"], a["character_id"]): np.reshape(a["keypoints"], (17, 3)) for a in base["annotations"]}
+    same = [k for k in kp if k in kb]
+    assert same and all(kp[k][:, 2].sum() > 0 for k in kp)
+    # same seed, same anchors: only the motion differs, so the keypoints do
+    assert max(np.abs(kp[k][:, :2] - kb[k][:, :2]).max() for k in same) > 1.0

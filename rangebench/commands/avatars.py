@@ -41,6 +41,38 @@ def motions_cmd(
          lambda r: out_console.print(f"wrote {len(r['files'])} motions of {intent!r} to {out}"))
 
 
+@sub.command("import")
+def import_cmd(
+    bvh: Path = typer.Argument(..., help="BVH motion capture (.bvh or .bvh.gz): CMU/cgspeed, DAZ or Mixamo skeleton."),
+    out: Path = typer.Option(..., "--out", help="Output motion .npz."),
+    intent: str = typer.Option(None, "--intent", help='Intent label, e.g. "dancing" or "none" '
+                                                     "(default: from the file name, else unlabelled)."),
+    fps: float = typer.Option(30.0, "--fps", help="Output frame rate."),
+    keep_tpose: bool = typer.Option(False, "--keep-tpose", help="Keep a leading T-pose (skipped by default)."),
+    as_json: bool = JSON_OPTION,
+):
+    """Retarget a BVH clip onto the SMPL-X skeleton and write it as a rangebench motion .npz."""
+    from rangebench.bodies.bvh import import_bvh
+    from rangebench.bodies.library import _stem, intent_from_name
+    from rangebench.bodies.motions import save_motion
+    from rangebench.types import CLASSES
+
+    if intent is not None and intent not in CLASSES:
+        raise RangebenchError(f"--intent: unknown intent {intent!r}; expected one of: {', '.join(CLASSES)}")
+    if not fps > 0:
+        raise RangebenchError(f"--fps: expected > 0, got {fps}")
+    label = intent or intent_from_name(_stem(bvh))
+    motion, report = import_bvh(bvh, intent=label, fps=fps, skip_tpose=not keep_tpose)
+    save_motion(out, motion)
+    report.update(out=str(out), intent=label, duration_s=motion.duration_s)
+
+    def text(r):
+        out_console.print(f"wrote {r['out']}: {r['n_frames']} frames at {r['fps']:g} fps ({r['duration_s']:.1f} s), "
+                          f"intent {r['intent']!r}; from {r['source_frames']} frames at {r['source_fps']:.0f} fps, "
+                          f"units {r['units']}, up {r['up_axis']}, {r['skipped_tpose_frames']} T-pose frames skipped")
+    emit(report, as_json, text)
+
+
 @sub.command("preview")
 def preview_cmd(
     motion: Path = typer.Argument(..., help="Motion .npz (rangebench, AMASS or SMPL-X layout)."),

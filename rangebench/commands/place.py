@@ -48,6 +48,8 @@ def register(app: typer.Typer) -> None:
         intents: int = typer.Option(3, "--intents", help="Resort: number of intent clips (paper: 10)."),
         seconds: float = typer.Option(8.0, "--seconds", help="Resort: clip length in seconds (paper: 30)."),
         workers: int = WORKERS_OPTION, ray: Optional[str] = RAY_OPTION,
+        motions: Optional[Path] = typer.Option(None, "--motions", help="Folder of motion files (.npz, .bvh) for the "
+                                               "avatars; intents from its intents.json or the file names."),
         as_json: bool = JSON_OPTION,
     ):
         """Place avatars and cutouts on a scene's footage (Park protocol; Resort for --scene resort)
@@ -57,7 +59,8 @@ def register(app: typer.Typer) -> None:
 
         cfg = PlaceConfig(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
                           cutout_source=cutout_source, body=body, size=parse_size(size) if size else None, sequence_length=sequence_length,
-                          resort_intents=intents, resort_seconds=seconds)
+                          resort_intents=intents, resort_seconds=seconds,
+                          motions=str(motions.resolve()) if motions else None)
         from rangebench.runio import disk_full_is_one_line, runs_root
 
         with disk_full_is_one_line(out or runs_root()):

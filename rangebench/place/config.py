@@ -65,6 +65,8 @@ class PlaceConfig:
     resort_seconds: float = 8.0
     crf: int = 20
     preset: str = "veryfast"
+    # a folder of motion files (.npz / .bvh) for the avatars instead of the procedural library
+    motions: str | None = None
 
     def __post_init__(self):
         if self.characters < 1:
@@ -90,6 +92,8 @@ class PlaceConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["size"] = list(self.size) if self.size else None
+        if d["motions"] is None:
+            del d["motions"]  # runs without a motion folder keep their fingerprint
         return d
 
     def fingerprint(self) -> str:

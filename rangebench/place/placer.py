@@ -150,10 +150,9 @@ class Placer:
 
                 self._cutout_frames[p.asset] = CutoutFrames.from_cutout(load_cutout(self._cutouts[p.asset]["path"]))
             return CutoutCharacter(p, self._cutout_frames[p.asset])
-        from rangebench.bodies import generate_motion
+        from rangebench.place.motion_source import avatar_motion
 
-        motion = generate_motion(p.intent, seed=self.cfg.seed * 100003 + p.character_id, n_frames=n_frames,
-                                 fps=self.scene.fps)
+        motion = avatar_motion(self.cfg, p.intent, p.character_id, n_frames, self.scene.fps)
         posed = self.body().pose(motion, height_m=p.height_m, palette_seed=self.cfg.seed * 7919 + p.character_id)
         return AvatarCharacter(p, posed, self.renderer, self.light, path_m)
 

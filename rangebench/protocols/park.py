@@ -13,6 +13,7 @@ from rangebench.evaluate.metrics import match_frames, park_rows
 from rangebench.evaluate.pipeline import Scored, Tracked
 from rangebench.place.config import default_bin_edges
 from rangebench.place.jobs import Job, PlacePlan
+from rangebench.place.motion_source import placement_intents
 from rangebench.place.plan import IntentDealer, PlanState, SequenceSpan, plan_sequence, sequence_spans
 from rangebench.protocols import Protocol, register
 from rangebench.runfolder import GROUND_TRUTH
@@ -25,7 +26,7 @@ def plan_placements(scene, cfg, spans: list[SequenceSpan], cutouts: list[dict]) 
     rng = np.random.default_rng([cfg.seed, 0x504C4143])  # "PLAC": a stream of its own
     edges = default_bin_edges()
     state = PlanState(np.zeros(len(edges) - 1, np.int64))
-    dealer = IntentDealer(rng)
+    dealer = IntentDealer(rng, placement_intents(cfg))
     return [plan_sequence(scene, s, cfg.characters, cfg.cutouts, cutouts, dealer, state, rng, edges) for s in spans]
 
 

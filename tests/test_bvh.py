@@ -1,0 +1,236 @@
+"""BVH import: parser, forward kinematics, units/up axis, T-pose skip, resampling,
+retargeting onto the SMPL-X skeleton, motion folders; the CMU salsa clips as real data."""
+
+from __future__ import annotations
+
+import gzip
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from rangebench.bodies.bvh import bvh_positions, import_bvh, map_joints, read_bvh
+from rangebench.bodies.keypoints import coco_keypoints_3d
+from rangebench.bodies.library import fit_frames, intent_from_name, load_library
+from rangebench.bodies.motions import generate_motion, ground_motion
+from rangebench.bodies.skeleton import J, JOINT_NAMES, PARENTS, forward_kinematics, rotvec_to_matrix, skeleton
+from rangebench.errors import RangebenchError
+from rangebench.types import Motion
+
+SALSA = Path(__file__).resolve().parent.parent / "avatars" / "motions" / "cmu-salsa"
+
+CMU_NAMES = {
+    "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "LowerBack",
+    "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine", "left_ankle": "LeftFoot",
+    "right_ankle": "RightFoot", "spine3": "Spine1", "left_foot": "LeftToeBase", "right_foot": "RightToeBase",
+    "neck": "Neck", "left_collar": "LeftShoulder", "right_collar": "RightShoulder", "head": "Head",
+    "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
+    "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand",
+}
+DAZ_NAMES = {**{k: v for k, v in CMU_NAMES.items()}, "pelvis": "hip", "left_hip": "lThigh", "right_hip": "rThigh",
+             "left_knee": "lShin", "right_knee": "rShin", "left_ankle": "lFoot", "right_ankle": "rFoot",
+             "left_foot": "lToe", "right_foot": "rToe", "spine1": "abdomen", "spine2": "abdomen2", "spine3": "chest",
+             "neck": "neck", "head": "head", "left_collar": "lCollar", "right_collar": "rCollar",
+             "left_shoulder": "lShldr", "right_shoulder": "rShldr", "left_elbow": "lForeArm",
+             "right_elbow": "rForeArm", "left_wrist": "lHand", "right_wrist": "rHand"}
+MIXAMO_NAMES = {k: f"mixamorig:{v}" for k, v in CMU_NAMES.items()}
+# SMPL-X (x left, y up, z forward) -> a z-up file (x right, y forward... any proper rotation)
+Z_UP = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
+
+
+def write_bvh(path: Path, motion: Motion, names: dict, *, unit_m: float = 0.01, A=np.eye(3), fps: float = 60.0,
+              tpose_frames: int = 0) -> np.ndarray:
+    """A BVH of ``motion`` on the neutral SMPL-X skeleton (file axes ``A @ smplx``,
+    ``unit_m`` metres per unit, ``tpose_frames`` rest frames first, Euler ZXY). Returns
+    the SMPL-X-frame joint positions (T, 22, 3) m of the motion frames."""
+    skel = skeleton(None)
+    off = skel.offsets_m @ A.T / unit_m
+    children = {j: [c for c in range(22) if PARENTS[c] == j] for j in range(22)}
+    lines = ["HIERARCHY"]
+    order = []  # channel data follow the hierarchy's depth-first order
+
+    def emit(j, depth):
+        order.append(j)
+        ind = "  " * depth
+        lines.append(f"{ind}{'ROOT' if j == 0 else 'JOINT'} {names[JOINT_NAMES[j]]}")
+        lines.append(ind + "{")
+        lines.append(f"{ind}  OFFSET {off[j][0]:.6f} {off[j][1]:.6f} {off[j][2]:.6f}")
+        ch = "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation" if j == 0 else \
+            "3 Zrotation Xrotation Yrotation"
+        lines.append(f"{ind}  CHANNELS {ch}")
+        for c in children[j]:
+            emit(c, depth + 1)
+        if not children[j]:
+            lines.extend([f"{ind}  End Site", ind + "  {", f"{ind}    OFFSET 0.0 {0.05 / unit_m:.4f} 0.0", ind + "  }"])
+        lines.append(ind + "}")
+
+    emit(0, 0)
+    go, bp = motion.global_orient, motion.body_pose
+    R = rotvec_to_matrix(np.concatenate([go[:, None], bp], axis=1))  # (T, 22, 3, 3)
+    R = A @ R @ A.T
+    root = (motion.transl + skel.joints_m[0]) @ A.T / unit_m
+    eul = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_euler("ZXY", degrees=True).reshape(len(go), 22, 3)
+    rows = [np.concatenate([root[t], eul[t, order].ravel()]) for t in range(len(go))]
+    rest_row = np.concatenate([root[0], np.zeros(66)])
+    rows = [rest_row] * tpose_frames + rows
+    lines += ["MOTION", f"Frames: {len(rows)}", f"Frame Time: {1.0 / fps:.8f}"]
+    lines += [" ".join(f"{v:.6f}" for v in r) for r in rows]
+    text = "\n".join(lines) + "\n"
+    if path.name.endswith(".gz"):
+        path.write_bytes(gzip.compress(text.encode()))
+    else:
+        path.write_text(text)
+    return forward_kinematics(go, bp, motion.transl, skel)
+
+
+def _neutral(intent: str, seed: int, n: int, fps: float = 60.0) -> Motion:
+    m = generate_motion(intent, seed, n_frames=n, fps=fps)
+    tr = ground_motion(m.global_orient, m.body_pose, m.transl, np.zeros(10))
+    return Motion(m.global_orient, m.body_pose, tr, np.zeros(10), fps, m.intent, m.name)
+
+
+def test_fk_of_a_tiny_bvh_gives_known_positions(tmp_path):
+    p = tmp_path / "tiny.bvh"
+    p.write_text("""HIERARCHY
+ROOT Hips
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Yrotation Xrotation Zrotation
+  JOINT Arm
+  {
+    OFFSET 10 0 0
+    CHANNELS 3 Zrotation Yrotation Xrotation
+    End Site
+    {
+      OFFSET 0 5 0
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.5
+1 2 3 0 0 0 0 0 0
+1 2 3 90 0 0 0 0 90
+""")
+    clip = read_bvh(p)
+    assert clip.names == ("Hips", "Arm", "Arm_end") and clip.parents == (-1, 0, 1) and clip.fps == 2.0
+    pos = bvh_positions(clip)
+    np.testing.assert_allclose(pos[0], [[1, 2, 3], [11, 2, 3], [11, 7, 3]], atol=1e-9)
+    # frame 1: root turned 90 deg about y (x -> -z, z -> x); the arm 90 deg about its x
+    # (its +y end site -> +z locally, -> +x in the world)
+    np.testing.assert_allclose(pos[1], [[1, 2, 3], [1, 2, -7], [6, 2, -7]], atol=1e-9)
+
+
+@pytest.mark.parametrize("names,unit_m,A,unit_name,up", [
+    (CMU_NAMES, 0.01, np.eye(3), "cm", "+y"),
+    (DAZ_NAMES, 1.0, Z_UP, "m", "+z"),
+    (MIXAMO_NAMES, 0.0254 / 0.45, np.eye(3), "cmu", "+y"),
+])
+def test_round_trip_recovers_joint_positions(tmp_path, names, unit_m, A, unit_name, up):
+    m = _neutral("come to me", 3, 120)
+    path = tmp_path / "clip.bvh.gz"
+    truth = write_bvh(path, m, names, unit_m=unit_m, A=A, fps=60.0, tpose_frames=12)
+    got, rep = import_bvh(path, intent="come to me", fps=30.0)
+    assert rep["units"] == unit_name and rep["up_axis"] == up
+    assert rep["skipped_tpose_frames"] == 12 and rep["source_fps"] == pytest.approx(60.0)
+    assert got.fps == 30.0 and got.n_frames == 60 and got.intent == "come to me"
+    j = forward_kinematics(got.global_orient, got.body_pose, got.transl, skeleton(None))
+    want = truth[::2]
+    # the import re-centres the start over the origin and puts the lowest foot on the floor
+    shift = want[0, 0] - j[0, 0]
+    err = np.linalg.norm(j + shift - want, axis=-1)
+    arms = [J[n] for n in ("left_elbow", "right_elbow", "left_wrist", "right_wrist")]
+    legs = [J[n] for n in ("left_knee", "right_knee", "left_ankle", "right_ankle")]
+    assert err[:, arms].max() < 0.03 and err[:, legs].max() < 0.01, err.max(axis=0)
+    assert err.mean() < 0.01
+    # the COCO ground truth follows the retargeted body: wrists where the source's are
+    kp_got, kp_want = coco_keypoints_3d(got), coco_keypoints_3d(Motion(m.global_orient[::2], m.body_pose[::2],
+                                                                       m.transl[::2], m.betas, 30.0))
+    d = kp_got - kp_got[:, 11:13].mean(axis=1, keepdims=True) - (kp_want - kp_want[:, 11:13].mean(axis=1, keepdims=True))
+    assert np.linalg.norm(d[:, 9:11], axis=-1).max() < 0.04
+    assert np.linalg.norm(d[:, 0], axis=-1).max() < 0.03  # the nose: head orientation carried over
+
+
+def test_bad_bvh_files_name_file_and_problem(tmp_path):
+    cases = {
+        "no_hierarchy.bvh": "hello\n",
+        "short_offset.bvh": "HIERARCHY\nROOT a\n{\nOFFSET 0 0\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n\n",
+        "rows.bvh": "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 3 Xrotation Yrotation Zrotation\n}\n"
+                    "MOTION\nFrames: 2\nFrame Time: 0.1\n0 0 0\n",
+    }
+    msgs = {}
+    for name, text in cases.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(RangebenchError) as e:
+            read_bvh(tmp_path / name)
+        msgs[name] = str(e.value)
+        assert str(tmp_path / name) in msgs[name]
+    assert "OFFSET needs three numbers" in msgs["short_offset.bvh"]
+    assert "expected 2 frames x 3 channels, got 1 rows" in msgs["rows.bvh"]
+    # a skeleton without arms cannot drive a body
+    (tmp_path / "legs.bvh").write_text("HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Xrotation Yrotation "
+                                       "Zrotation\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0\n")
+    with pytest.raises(RangebenchError, match="no joint found for left_hip"):
+        import_bvh(tmp_path / "legs.bvh")
+
+
+def test_motion_folder_intents_from_sidecar_and_names(tmp_path):
+    m = _neutral("dancing", 1, 90, fps=30.0)
+    write_bvh(tmp_path / "happy_to_see_you_take2.bvh", m, CMU_NAMES, fps=30.0)
+    write_bvh(tmp_path / "clip7.bvh", m, CMU_NAMES, fps=30.0)
+    (tmp_path / "intents.json").write_text(json.dumps({"clip7": "none"}))
+    lib = load_library(tmp_path)
+    assert lib.intents == ("happy to see you", "none")
+    name, got = lib.pick("none", 5)
+    assert name == "clip7.bvh" and got.intent == "none"
+    assert intent_from_name("we-have-a-deal_01") == "we have a deal" and intent_from_name("goal") is None
+    short = fit_frames(got, 120, 30.0)  # 90 frames loop to 120
+    assert short.n_frames == 120 and np.allclose(short.body_pose[90], got.body_pose[0])
+    (tmp_path / "mystery.bvh").write_text((tmp_path / "clip7.bvh").read_text())
+    with pytest.raises(RangebenchError, match="mystery.bvh: no intent"):
+        load_library(tmp_path)
+    (tmp_path / "intents.json").write_text(json.dumps({"mystery.bvh": "juggling"}))
+    with pytest.raises(RangebenchError, match="unknown intent 'juggling'"):
+        load_library(tmp_path)
+
+
+def test_salsa_clips_import_as_people(tmp_path):
+    """Real data: the CMU salsa clips (DAZ skeleton, metres, y up, 120 fps)."""
+    clip = read_bvh(SALSA / "61_05.bvh.gz")
+    assert sum(1 for c in clip.channels if c) == 43 and clip.motion.shape[1] == 132 and clip.fps == pytest.approx(120.0, rel=1e-3)
+    jm = map_joints(clip)
+    assert clip.names[jm["left_shoulder"]] == "lShldr" and clip.names[jm["pelvis"]] == "hip"
+    m, rep = import_bvh(SALSA / "61_05.bvh.gz", intent="dancing")
+    assert rep["units"] == "m" and rep["up_axis"] == "+y"
+    assert rep["source_frames"] == 1678 and rep["skipped_tpose_frames"] < 120
+    # CMU clips open with one T-pose frame; 30 fps over the rest (frame time 0.008333 s)
+    assert rep["skipped_tpose_frames"] == 1
+    assert m.fps == 30.0 and m.n_frames == int((1678 - 2) * 0.008333 * 30) + 1 == 419
+    kp = coco_keypoints_3d(m)
+    standing = np.median(kp[:, 0, 2])  # nose height above the floor
+    assert 1.45 < standing < 1.75
+    # the feet touch the floor; a dancer moves around, within a few metres
+    assert kp[:, 15:17, 2].min() == pytest.approx(0.08, abs=0.04)
+    travel = np.ptp(kp[:, 11:13].mean(axis=1)[:, :2], axis=0)
+    assert (travel > 0.2).all() and (travel < 4.0).all()
+    # the arms move: the wrist height varies by more than 20 cm over the clip
+    assert np.ptp(kp[:, 9:11, 2]) > 0.2
+
+
+def test_place_drives_avatars_from_a_motion_folder(tmp_path):
+    from rangebench.place import PlaceConfig
+    from rangebench.place.motion_source import avatar_motion, placement_intents
+
+    m = _neutral("surprise", 2, 150, fps=30.0)
+    write_bvh(tmp_path / "surprise_a.bvh", m, CMU_NAMES, fps=30.0)
+    write_bvh(tmp_path / "none_walk.bvh", _neutral("dancing", 3, 150, fps=30.0), DAZ_NAMES, fps=30.0)
+    cfg = PlaceConfig(motions=str(tmp_path))
+    assert placement_intents(cfg) == ("surprise", "none")
+    a = avatar_motion(cfg, "surprise", 4, 60, 30.0)
+    assert a.n_frames == 60 and a.intent == "surprise"
+    assert np.allclose(a.body_pose, avatar_motion(cfg, "surprise", 4, 60, 30.0).body_pose)
+    # runs without a motion folder keep their config fingerprint
+    assert "motions" not in PlaceConfig().to_dict() and PlaceConfig(motions=str(tmp_path)).fingerprint() != \
+        PlaceConfig().fingerprint()
