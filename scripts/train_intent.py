@@ -5,13 +5,19 @@ and metrics on this torch build).
     .venv/bin/python scripts/train_intent.py                 # -> rangebench/data/intent/cnn_lstm.pt
     .venv/bin/python scripts/train_intent.py --model lstm --out /tmp/lstm.pt
 
-Training set: the procedural motion library (``rangebench.bodies.motions``), 80 motions
-per intent from the train split, 10 random drone views each (half mirrored), corruption
-levels mixed (0 / 0.5 / 1 / 1.5), keypoints from both definitions (FK and the anny
-body's regressor, ``keypoints="mixed"``); windows with too little data are dropped as
-the evaluator drops them. Model: dual-task (1.0 x keypoint L2 + 0.3 x cross-entropy,
-Adam, cosine decay). Held-out report: test-split motions of seed 1 (both keypoint
-definitions) at four corruption levels; written next to the checkpoint as ``<name>.json``.
+Training set: the procedural motion library (``rangebench.bodies.motions``) with its
+wider ``variety=True`` motions (timing, amplitude, walking or stepping while signalling,
+one-handed versions, dance steps and spins), eleven classes (the ten intents and
+``none``: walking, standing, looking around, shrugging, stretching, a phone...),
+``--n-motions`` per class from the train split, ``--views`` random drone views each (half
+mirrored), corruption levels mixed (0 / 0.5 / 1 / 1.5), keypoints from both definitions
+(FK and the anny body's regressor, ``keypoints="mixed"``) plus per-view keypoint-definition
+jitter (hip / shoulder width, hip and face height); windows with too little data are
+dropped as the evaluator drops them. Model: dual-task (1.0 x keypoint L2 + 0.3 x
+cross-entropy, Adam, cosine decay). Abstain rule: (top probability, c10) thresholds chosen
+on a validation set (train-split motions of another seed, detector-level corruption).
+Held-out report: test-split motions of seed 1 at four corruption levels; written next to
+the checkpoint as ``<name>.json``. No real motion is used for training.
 """
 
 from __future__ import annotations
@@ -26,12 +32,28 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from rangebench.intent.classifier import DATA_DIR, IntentClassifier, load_classifier, save_checkpoint  # noqa: E402
-from rangebench.intent.train import evaluate_classifier, train_recipe  # noqa: E402
+from rangebench.intent.train import choose_abstain_rule, evaluate_classifier, evaluate_windows, train_recipe  # noqa: E402
 from rangebench.runio import git_revision, write_json_atomic  # noqa: E402
-from rangebench.types import INTENTS  # noqa: E402
+from rangebench.types import CLASSES  # noqa: E402
 
 RECIPE = {"model": "cnn_lstm", "epochs": 40, "seed": 0, "n_motions_per_class": 80, "views_per_motion": 10,
-          "lr": 2e-3, "batch_size": 32, "keypoints": "mixed"}
+          "lr": 2e-3, "batch_size": 32, "keypoints": "mixed", "variety": True, "definition_jitter": True}
+VALIDATION = {"seed": 9, "n_motions_per_class": 12, "views_per_motion": 3, "level": 1.0, "min_coverage": 0.7}
+
+
+def choose_abstain(clf) -> dict:
+    """The abstain rule, chosen on validation windows (train split, seed 9: motions
+    neither in the training set nor in the held-out test split)."""
+    from rangebench.intent.data import DataConfig, make_windows
+
+    cfg = DataConfig(n_motions_per_class=VALIDATION["n_motions_per_class"],
+                     views_per_motion=VALIDATION["views_per_motion"], keypoints=RECIPE["keypoints"],
+                     classes=tuple(clf.classes), variety=True, definition_jitter=True)
+    ws = make_windows("train", VALIDATION["seed"], cfg, level=VALIDATION["level"])
+    m = evaluate_windows(clf, ws)
+    rule = choose_abstain_rule(m["_pred"], ws.label, m["_pmax"], m["_c10"], min_coverage=VALIDATION["min_coverage"])
+    return {**rule, "chosen_on": f"validation windows: train split seed {VALIDATION['seed']}, "
+                                 f"{len(ws)} windows, corruption level {VALIDATION['level']}"}
 
 
 def main() -> None:
@@ -44,20 +66,30 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--eval-seed", type=int, default=1)
     ap.add_argument("--eval-motions", type=int, default=20)
+    ap.add_argument("--note", default="", help="Why this run differs from the recipe (kept in the JSON).")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     out = args.out or DATA_DIR / f"{args.model}.pt"
     t0 = time.perf_counter()
     net, info = train_recipe(args.model, epochs=args.epochs, seed=args.seed, n_motions_per_class=args.n_motions,
                              views_per_motion=args.views, lr=RECIPE["lr"], batch_size=RECIPE["batch_size"],
-                             keypoints=RECIPE["keypoints"])
-    clf = IntentClassifier(net, {"classes": INTENTS, "window": net.window, "horizon": net.horizon,
-                                 "model": args.model})
+                             keypoints=RECIPE["keypoints"], classes=CLASSES, variety=RECIPE["variety"],
+                             definition_jitter=RECIPE["definition_jitter"])
+    meta = {"classes": CLASSES, "window": net.window, "horizon": net.horizon, "model": args.model,
+            "training": {"data": info["data"]}}
+    clf = IntentClassifier(net, meta)
+    abstain = choose_abstain(clf)
+    clf.meta["abstain"] = abstain
     report = evaluate_classifier(clf, seed=args.eval_seed, n_motions_per_class=args.eval_motions, views_per_motion=3)
     info["held_out"] = {k: report[k] for k in ("seed", "n_windows", "accuracy", "macro_f1", "by_level")}
+    info["held_out"]["none_rates"] = report.get("none_rates")
     info["recipe"] = "scripts/train_intent.py " + " ".join(sys.argv[1:])
+    info["recipe_defaults"] = RECIPE
+    info["note"] = args.note
+    info["trained_on"] = (f"procedural motion library only (rangebench.bodies.motions, variety=True), "
+                          f"{len(CLASSES)} classes incl. none; no real motion")
     info["git_revision"] = git_revision()
-    save_checkpoint(out, net, classes=INTENTS, hparams=info["hparams"], training=info)
+    save_checkpoint(out, net, classes=CLASSES, hparams=info["hparams"], training=info, abstain=abstain)
     load_classifier(out)
     report["training"] = {k: v for k, v in info.items() if k != "history"}
     report["history"] = info["history"]

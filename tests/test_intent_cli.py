@@ -61,7 +61,7 @@ def test_intent_train_cli_tiny(tmp_path):
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout)
     assert r["checkpoint"] == str(ck) and ck.is_file() and r["model"] == "mlp"
-    assert 0 < r["n_train_windows"] <= 30
+    assert 0 < r["n_train_windows"] <= 33  # 11 classes x 1 motion x 3 views
     assert set(r["held_out"]["by_level"]) == {"clean", "mild", "detector", "heavy"}
     from rangebench.intent import load_classifier
 

@@ -32,7 +32,7 @@ from rangebench.bodies.skeleton import (
     sole_heights,
 )
 from rangebench.errors import RangebenchError, file_error
-from rangebench.types import INTENTS, Motion
+from rangebench.types import CLASSES, INTENTS, Motion
 
 log = logging.getLogger(__name__)
 
@@ -168,6 +168,12 @@ class _Pose:
         name = "left" if side == "L" else "right"
         self.L[:, J[f"{name}_shoulder"]] = self.L[:, J[f"{name}_shoulder"]] @ rotvec_to_matrix(rv_sh)
         self.L[:, J[f"{name}_elbow"]] = self.L[:, J[f"{name}_elbow"]] @ rotvec_to_matrix(rv_el)
+
+    def reset_arm(self, side: str) -> None:
+        """Undo what was authored on one arm (shoulder and elbow back to rest)."""
+        name = "left" if side == "L" else "right"
+        for j in (f"{name}_shoulder", f"{name}_elbow"):
+            self.L[:, J[j]] = np.eye(3)
 
     def relaxed_arm(self, side: str, rng, amp: float = 0.03) -> None:
         """An arm hanging at the side with a little sway."""
@@ -363,13 +369,167 @@ def _we_have_a_deal(P: _Pose, v: _Var, rng) -> None:
     P.head(nod=np.radians(10) * (0.5 + 0.5 * np.sin(2 * np.pi * 1.4 * v.tempo * P.t)) * reach)
 
 
+# ----------------------------------------------------------------------------- legs, "none"
+
+def _legs(P: _Pose, ph, flex, knee, abduct=0.0) -> None:
+    """Stepping legs: hip flexion ``flex`` (rad, + thigh forward) and knee bend ``knee``
+    (rad) in the swing, hip abduction ``abduct`` (side steps); the left leg at phase
+    ``ph`` (rad, (T,)), the right half a cycle later."""
+    for side, off in (("left", 0.0), ("right", np.pi)):
+        q = ph + off
+        f = np.broadcast_to(flex, (P.T,)) * np.sin(q)
+        k = np.broadcast_to(knee, (P.T,)) * np.maximum(0.0, np.sin(q + np.pi / 2)) ** 2
+        a = np.broadcast_to(abduct, (P.T,)) * np.maximum(0.0, np.sin(q))
+        P.rot(f"{side}_hip", _rx(-f) @ _rz(a if side == "left" else -a))
+        P.rot(f"{side}_knee", _rx(k))
+        P.rot(f"{side}_ankle", _rx(-0.3 * k))
+
+
+def _walk(P: _Pose, v: _Var, rng, speed_mps: float, arms: bool = True) -> None:
+    """A walk at ``speed_mps`` (0 = stepping in place), arms counter-swinging."""
+    cadence = rng.uniform(0.8, 1.05) * (1.0 if speed_mps > 0.3 else rng.uniform(0.6, 1.0))  # strides per s
+    ph = 2 * np.pi * (cadence * P.t + v.phase)
+    _legs(P, ph, np.radians(rng.uniform(14, 24)) * min(1.0, 0.4 + speed_mps), np.radians(rng.uniform(30, 50)))
+    if arms:
+        for side, off in (("L", np.pi), ("R", 0.0)):
+            sw = 0.12 * min(1.0, 0.3 + speed_mps) * np.sin(ph + off)
+            P.arm(side, np.stack([np.full(P.T, 0.07), np.full(P.T, -0.46), 0.05 + sw], -1), pole=(0.2, 0.0, -1.0))
+    P.rot("pelvis", _ry(np.radians(4) * np.sin(ph)))
+    heading = rng.uniform(-np.pi, np.pi) if rng.random() < 0.5 else 0.0
+    d = np.array([np.sin(heading), 0.0, np.cos(heading)])
+    P.root_offset += (speed_mps * P.t)[:, None] * d
+    P.L[:, 0] = _ry(np.full(P.T, heading)) @ P.L[:, 0]
+
+
+def _none(P: _Pose, v: _Var, rng) -> None:
+    """Not signalling: walking, standing, idling, looking around, shrugging, stretching,
+    a phone, a scratch of the head, hands in pockets or on the hips."""
+    style = rng.choice(["walk", "stand", "look", "shrug", "stretch", "phone", "scratch", "pockets", "hips",
+                        "shift"], p=[0.2, 0.12, 0.12, 0.1, 0.1, 0.1, 0.07, 0.07, 0.06, 0.06])
+    arms_free = style in ("stand", "look", "shift")
+    if style == "walk":
+        _walk(P, v, rng, rng.uniform(0.5, 1.5), arms=rng.random() < 0.8)
+        if rng.random() < 0.2:  # walking while on the phone
+            P.arm("R", np.full((P.T, 3), [-0.05, -0.20, 0.30]), pole=(0.5, -0.6, -0.4))
+        arms_free = False
+    elif style in ("stand", "shift"):
+        sh = _noise(P.t, rng, 0.15)
+        P.rot("pelvis", _rz(np.radians(3) * sh))
+        P.knees(np.radians(4) * (0.5 + 0.5 * sh) * (2 if style == "shift" else 1))
+        if style == "shift":
+            _legs(P, 2 * np.pi * 0.3 * P.t, np.radians(5), np.radians(15))
+    elif style == "look":
+        turns = np.radians(rng.uniform(30, 70)) * _noise(P.t, rng, rng.uniform(0.15, 0.4), n=2)
+        P.head(shake=turns, nod=np.radians(8) * _noise(P.t, rng, 0.2))
+        P.spine(twist=0.35 * turns)
+        if rng.random() < 0.3:  # shading the eyes with a hand
+            P.arm("R", np.full((P.T, 3), [-0.05, 0.25, 0.18]), pole=(0.6, -0.6, -0.2))
+            arms_free = False
+    elif style == "shrug":
+        f = rng.uniform(0.3, 0.7)
+        s = _stroke(f * P.t + v.phase, fast=0.35) * (rng.uniform(0.6, 1.0))
+        for side in ("L", "R"):
+            P.shrug(side, np.radians(18) * s)
+            P.arm(side, _lerp([0.08, -0.46, 0.08], [0.25, -0.22, 0.25], s), pole=(0.3, -0.9, 0.0))
+        P.head(tilt=np.radians(10) * s * (1 if v.style < 0.5 else -1))
+    elif style == "stretch":
+        s = _smoothstep(0.5 - 0.5 * np.cos(2 * np.pi * (rng.uniform(0.15, 0.3) * P.t + v.phase)))
+        if v.style < 0.5:  # arms overhead, a lean back or to the side
+            for side in ("L", "R"):
+                P.arm(side, _lerp([0.08, -0.46, 0.08], [0.08, 0.60, -0.02], s), pole=(0.8, -0.3, -0.4))
+            P.spine(flex=-np.radians(8) * s, lateral=np.radians(10) * s * (1 if rng.random() < 0.5 else -1))
+        else:  # arms out and back, chest open, or a neck roll
+            for side in ("L", "R"):
+                P.arm(side, _lerp([0.08, -0.46, 0.08], [0.50, 0.05, -0.20], s), pole=(0.3, -0.9, 0.3))
+            P.head(nod=-np.radians(15) * s, tilt=np.radians(10) * np.sin(2 * np.pi * 0.2 * P.t))
+    elif style == "phone":
+        both = rng.random() < 0.4
+        P.arm("R", np.full((P.T, 3), [-0.06, -0.22, 0.30]), pole=(0.5, -0.6, -0.4))
+        if both:
+            P.arm("L", np.full((P.T, 3), [-0.10, -0.24, 0.29]), pole=(0.5, -0.6, -0.4))
+        elif rng.random() < 0.5:  # talking on the phone: hand at the ear
+            P.arm("R", np.full((P.T, 3), [-0.12, 0.20, 0.02]), pole=(0.4, -0.8, -0.2))
+        P.head(nod=np.radians(25) * (0.8 + 0.2 * _noise(P.t, rng, 0.2)))
+    elif style == "scratch":
+        s = _smoothstep((P.t - v.onset_s) / 0.5) * (1 - _smoothstep((P.t - v.onset_s - 1.5) / 0.5))
+        rest = np.array([0.08, -0.46, 0.08])
+        tgt = np.stack([np.full(P.T, -0.10), 0.30 + 0.02 * np.sin(2 * np.pi * 4 * P.t), np.zeros(P.T)], -1)
+        P.arm("R", rest + (tgt - rest) * s[:, None], pole=(0.5, -0.6, -0.3))
+        P.relaxed_arm("L", rng)
+        P.head(tilt=np.radians(6) * s)
+        arms_free = False
+    elif style == "pockets":
+        for side in ("L", "R"):
+            P.arm(side, np.full((P.T, 3), [0.10, -0.42, 0.0]), pole=(0.6, 0.0, -0.8))
+    elif style == "hips":
+        for side in ("L", "R"):
+            P.arm(side, np.full((P.T, 3), [0.18, -0.30, -0.02]), pole=(1.0, 0.0, -0.3))
+    if style not in ("walk",) and rng.random() < 0.35:
+        _walk(P, v, rng, 0.0 if rng.random() < 0.5 else rng.uniform(0.3, 0.9), arms=False)
+    if arms_free:
+        if rng.random() < 0.3:  # hands clasped behind the back or in front
+            z = -0.05 if rng.random() < 0.5 else 0.16
+            P.arm("R", np.full((P.T, 3), [-0.12, -0.40, z]), pole=(0.5, 0.0, -0.8))
+            P.arm("L", np.full((P.T, 3), [-0.12, -0.41, z]), pole=(0.5, 0.0, -0.8))
+        else:
+            P.relaxed_arm("L", rng, amp=0.04)
+            P.relaxed_arm("R", rng, amp=0.04)
+    P.head(shake=np.radians(8) * _noise(P.t, rng, 0.2), nod=np.radians(4) * _noise(P.t, rng, 0.15))
+
+
+# extra dance styles with real steps (variety=True): salsa-like basic steps with a partner
+# hold, side steps with free arms, spins
+def _dancing_steps(P: _Pose, v: _Var, rng) -> None:
+    beat = rng.uniform(1.6, 2.6) * v.tempo / 2  # steps per second / 2 = leg cycles per s
+    ph = 2 * np.pi * (beat * P.t + v.phase)
+    kind = rng.choice(["basic", "side", "spin"], p=[0.45, 0.3, 0.25])
+    if kind == "side":
+        _legs(P, ph, np.radians(6), np.radians(35), abduct=np.radians(rng.uniform(8, 16)))
+        P.root_offset[:, 0] += 0.15 * v.amp * np.sin(ph)
+    else:
+        _legs(P, ph, np.radians(rng.uniform(12, 22)), np.radians(rng.uniform(25, 45)))
+        P.root_offset[:, 2] += 0.12 * v.amp * np.sin(ph)
+    hold = rng.random() < 0.55
+    if hold:  # partner frame: one hand up holding the partner's, the other at their back
+        P.arm("L", _lerp([0.25, 0.00, 0.30], [0.22, 0.12, 0.28], 0.5 + 0.5 * np.sin(ph)), pole=(0.6, -0.8, -0.2))
+        P.arm("R", _lerp([-0.05, -0.10, 0.32], [0.0, -0.05, 0.35], 0.5 + 0.5 * np.sin(ph)), pole=(0.7, -0.5, -0.3))
+    else:
+        for side, off in (("R", 0.0), ("L", np.pi * rng.uniform(0.5, 1.0))):
+            s = 0.5 + 0.5 * np.sin(ph + off)
+            P.arm(side, _lerp([0.28, -0.25, 0.20], [0.30, 0.25 * v.amp, 0.25], s), pole=(0.8, -0.5, -0.2))
+    P.rot("pelvis", _ry(np.radians(12) * v.amp * np.sin(ph)) @ _rz(np.radians(6) * np.sin(2 * ph)))
+    P.spine(twist=-np.radians(12) * np.sin(ph), lateral=np.radians(6) * np.sin(ph + 0.6))
+    P.head(nod=np.radians(5) * np.cos(2 * ph), shake=np.radians(10) * np.sin(ph))
+    if kind == "spin":  # a turn or two somewhere in the clip
+        t0 = rng.uniform(0.3, max(P.t[-1] - 1.2, 0.4))
+        turns = rng.choice([1.0, 1.0, 2.0]) * (1 if rng.random() < 0.5 else -1)
+        yaw = 2 * np.pi * turns * _smoothstep((P.t - t0) / rng.uniform(0.8, 1.4))
+        P.L[:, 0] = _ry(yaw) @ P.L[:, 0]
+
+
+def _variety(P: _Pose, v: _Var, intent: str, rng) -> None:
+    """Training-time variety on top of an intent (``variety=True``): stepping or walking
+    while signalling, one-handed versions of two-handed gestures, more idle motion."""
+    if intent in ("none", "dancing"):
+        return
+    u = rng.random()
+    if u < 0.15:
+        _walk(P, v, rng, rng.uniform(0.3, 1.1), arms=False)
+    elif u < 0.3:
+        _walk(P, v, rng, 0.0, arms=False)
+    if intent in ("come to me", "go away", "happy to see you", "enthusiastic", "surprise", "laughing",
+                  "disapproval") and rng.random() < 0.25:
+        P.reset_arm("L")  # the other arm does not join in
+        P.relaxed_arm("L", rng)
+
+
 _GENERATORS = {
     "affection": _affection, "come to me": _come_to_me, "dancing": _dancing,
     "disapproval": _disapproval, "enthusiastic": _enthusiastic, "go away": _go_away,
     "happy to see you": _happy_to_see_you, "laughing": _laughing, "surprise": _surprise,
-    "we have a deal": _we_have_a_deal,
+    "we have a deal": _we_have_a_deal, "none": _none,
 }
-assert tuple(_GENERATORS) == INTENTS
+assert tuple(_GENERATORS) == CLASSES
 
 
 # ----------------------------------------------------------------------------- public
@@ -392,22 +552,41 @@ def ground_motion(global_orient, body_pose, transl, betas, lift=None) -> np.ndar
     return tr
 
 
-def generate_motion(intent: str, seed: int, *, n_frames: int = 120, fps: float = 30.0) -> Motion:
-    """A seeded procedural SMPL-X motion of one of the ten intents.
+def generate_motion(intent: str, seed: int, *, n_frames: int = 120, fps: float = 30.0,
+                    variety: bool = False) -> Motion:
+    """A seeded procedural SMPL-X motion of one of the ten intents or ``none``.
 
-    The same (intent, seed, n_frames, fps) gives the same motion. ``n_frames`` >= 1;
-    the intents are authored for clips of 105+ frames at 30 fps (default 4 s).
+    The same (intent, seed, n_frames, fps, variety) gives the same motion. ``n_frames``
+    >= 1; the intents are authored for clips of 105+ frames at 30 fps (default 4 s).
+    ``variety`` (training and held-out sets) adds, from a stream of its own so that the
+    plain motions stay as they are: wider tempo and amplitude, a time warp, more idle
+    sway, walking or stepping while signalling, one-handed versions, and stepping /
+    partner-hold / spinning dance styles.
     """
     if intent not in _GENERATORS:
-        raise RangebenchError(f"unknown intent {intent!r}; expected one of: {', '.join(INTENTS)}")
+        raise RangebenchError(f"unknown intent {intent!r}; expected one of: {', '.join(CLASSES)}")
     if n_frames < 1 or not fps > 0:
         raise RangebenchError(f"n_frames must be >= 1 and fps > 0, got {n_frames}, {fps}")
-    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, INTENTS.index(intent)])
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, CLASSES.index(intent)])
     var = _Var(rng)
     t = np.arange(n_frames) / float(fps)
     skel = skeleton(var.betas)
-    P = _Pose(t, skel)
-    _GENERATORS[intent](P, var, rng)
+    rng_v = np.random.default_rng([int(seed) & 0xFFFFFFFF, CLASSES.index(intent), 0x56415259])  # "VARY"
+    t_gen = t
+    if variety:
+        var.tempo *= rng_v.uniform(0.75, 1.3)
+        var.amp *= rng_v.uniform(0.8, 1.2)
+        var.sway *= rng_v.uniform(1.0, 2.0)
+        # uneven timing: a slow time warp (never running backwards)
+        f_w = rng_v.uniform(0.1, 0.4)
+        t_gen = t + rng_v.uniform(0.0, 0.6) / (2 * np.pi * f_w) * np.sin(2 * np.pi * f_w * t + rng_v.uniform(0, 6.3))
+    P = _Pose(t_gen, skel)
+    if variety and intent == "dancing" and rng_v.random() < 0.6:
+        _dancing_steps(P, var, rng_v)
+    else:
+        _GENERATORS[intent](P, var, rng)
+    if variety:
+        _variety(P, var, intent, rng_v)
     # idle sway on the trunk (not the pelvis, which would drag the feet)
     P.spine(lateral=np.radians(2.0) * var.sway * _noise(t, rng, 0.25),
             flex=np.radians(1.5) * var.sway * _noise(t, rng, 0.2))
@@ -418,7 +597,8 @@ def generate_motion(intent: str, seed: int, *, n_frames: int = 120, fps: float =
     tr = P.root_offset.copy()
     tr[:, 0] += 0.006 * var.sway * _noise(t, rng, 0.2)
     tr = ground_motion(go, bp, tr, var.betas, P.lift)
-    m = Motion(go, bp, tr, var.betas, fps, intent, f"{intent.replace(' ', '_')}_s{seed}")
+    name = f"{intent.replace(' ', '_')}_s{seed}{'v' if variety else ''}"
+    m = Motion(go, bp, tr, var.betas, fps, intent, name)
     return mirror_motion(m) if var.left_handed else m
 
 

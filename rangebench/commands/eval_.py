@@ -39,6 +39,8 @@ def print_result(r: dict) -> None:
             f"@ imgsz {r['imgsz']}, {r['stride_note']}{cached}")
     c.print(f"{r['n_frames_evaluated']} frames, {r['n_detections']} detections, {r['n_characters']} "
             f"character-sequences; intent: {r['intent']}")
+    if r.get("intent_classifier"):
+        c.print(f"intent classifier: {r['intent_classifier']['caption']}")
     if not r["n_characters"]:
         c.print("[yellow]no ground-truth characters in the evaluated frames: nothing to bin[/]")
     t = Table(title="By distance bin (95% bootstrap intervals)", title_justify="left", box=box.SIMPLE_HEAD,
@@ -169,8 +171,9 @@ def register(app: typer.Typer) -> None:
         batch: int = typer.Option(D.batch, "--batch", help="Tiles per model call."),
         stride: int = typer.Option(1, "--stride", help="Evaluate every K-th frame (quick CPU runs)."),
         protocol: str = typer.Option(None, "--protocol", help="park | resort (default: the run's manifest)."),
-        intent_model: str = typer.Option(None, "--intent-model", help="Intent classifier checkpoint "
-                                                                      "(default: the shipped one)."),
+        intent_model: str = typer.Option(None, "--intent-model", help="Intent classifier: a rangebench "
+                                         "checkpoint, an .onnx or TorchScript file with a sidecar JSON, or a "
+                                         "package.module:factory entry point (docs/intent.md; default: the shipped one)."),
         intent: bool = typer.Option(True, "--intent/--no-intent", help="Classify intent per character."),
         no_rerun: bool = typer.Option(False, "--no-rerun", help="Do not write run.rrd."),
         no_cache: bool = typer.Option(False, "--no-cache", help="Sweep again even if detections.json matches."),

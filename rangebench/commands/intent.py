@@ -55,12 +55,14 @@ def train_cmd(
     eval_motions: int = typer.Option(10, "--eval-motions", min=1, help="Held-out motions per intent."),
     as_json: bool = JSON_OPTION,
 ):
-    """Train one model on synthetic drone-view windows, save it, report held-out metrics."""
+    """Train one model on synthetic drone-view windows (the ten intents and none), save it,
+    report held-out metrics. The shipped model's recipe (with its abstain rule) is
+    scripts/train_intent.py."""
     from rangebench.intent.classifier import IntentClassifier, load_classifier, save_checkpoint
     from rangebench.intent.models import MODEL_NAMES
     from rangebench.intent.train import evaluate_classifier, train_recipe
     from rangebench.runio import runs_root
-    from rangebench.types import INTENTS
+    from rangebench.types import CLASSES
 
     if model not in MODEL_NAMES:
         raise RangebenchError(f"--model: expected one of {', '.join(MODEL_NAMES)}, got {model!r}")
@@ -72,14 +74,17 @@ def train_cmd(
                 bars(f"training {model}", 0, epochs, "epochs")
 
         net, info = train_recipe(model, epochs=epochs, seed=seed, n_motions_per_class=n_motions,
-                                 views_per_motion=views, lr=lr, batch_size=batch_size, on_data=on_data,
+                                 views_per_motion=views, lr=lr, batch_size=batch_size, classes=CLASSES,
+                                 variety=True, definition_jitter=True, on_data=on_data,
                                  on_epoch=lambda e, row: bars(f"training {model}", e, epochs, "epochs"))
-        clf = IntentClassifier(net, {"classes": INTENTS, "window": net.window, "horizon": net.horizon,
-                                     "model": model})
+        clf = IntentClassifier(net, {"classes": CLASSES, "window": net.window, "horizon": net.horizon,
+                                     "model": model, "training": {"data": info["data"]}})
         report = evaluate_classifier(clf, seed=eval_seed, n_motions_per_class=eval_motions, views_per_motion=3,
                                      on_progress=lambda name, d, t: bars(f"held-out windows ({name})", d, t))
     info["held_out"] = {k: report[k] for k in ("seed", "n_windows", "accuracy", "macro_f1", "by_level")}
-    save_checkpoint(out, net, classes=INTENTS, hparams=info["hparams"], training=info)
+    info["trained_on"] = (f"procedural motion library only (rangebench.bodies.motions, variety=True), "
+                          f"{len(CLASSES)} classes incl. none; no real motion")
+    save_checkpoint(out, net, classes=CLASSES, hparams=info["hparams"], training=info)
     load_classifier(out)  # what was written must load
     result = {"checkpoint": str(out), "model": model, "epochs": epochs, "seed": seed,
               "n_train_windows": info["n_windows"], "seconds": info["seconds"],
@@ -132,16 +137,45 @@ def eval_cmd(
             save_confusion_png(p, cm, clf.classes, f"{clf.model_name} held-out seed {seed}, {lv}: "
                                                    f"acc {m['accuracy']:.3f}, macro-F1 {m['macro_f1']:.3f}")
             pngs[lv] = str(p)
-    report.update(checkpoint=clf.path, model=clf.model_name, confusion_png=pngs.get("clean"), figures=pngs)
+    from rangebench.intent.classifier import classifier_caption
+
+    desc = clf.describe()
+    report.update(checkpoint=clf.path, model=clf.model_name, confusion_png=pngs.get("clean"), figures=pngs,
+                  classifier={**desc, "caption": classifier_caption(desc)})
     write_json_atomic(out / "report.json", report)
     report["report_json"] = str(out / "report.json")
 
     def text(r):
-        out_console.print(f"{r['model']} ({r['checkpoint']}), held-out seed {r['seed']}, {r['n_windows']} windows, "
+        out_console.print(f"{r['classifier']['caption']}")
+        out_console.print(f"{r['checkpoint']}: held-out synthetic windows (test-split procedural motions"
+                          f"{', variety' if r.get('variety') else ''}), seed {r['seed']}, {r['n_windows']} windows, "
                           f"{r['keypoints']} keypoints")
-        t = Table("level", "windows", "accuracy", "macro-F1", "c10 mean")
+        fmt = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
+        cols = ["level", "windows", "accuracy", "macro-F1", "c10 mean"]
+        nr, ab = r.get("none_rates") or {}, r.get("abstain") or {}
+        if nr:
+            cols += ["none recall", "signalling -> none"]
+        if ab:
+            cols += ["answered", "acc answered"]
+        t = Table(*cols)
         for lv, m in r["by_level"].items():
-            t.add_row(lv, str(m["n"]), f"{m['accuracy']:.3f}", f"{m['macro_f1']:.3f}", f"{m['c10_mean']:.2f}")
+            row = [lv, str(m["n"]), fmt(m["accuracy"]), fmt(m["macro_f1"]), fmt(m["c10_mean"], 2)]
+            if nr:
+                row += [fmt(nr[lv]["none_recall"]), fmt(nr[lv]["signalling_called_none"])]
+            if ab:
+                row += [fmt(ab[lv]["coverage"], 2), fmt(ab[lv]["accuracy_answered"])]
+            t.add_row(*row)
+        out_console.print(t)
+        if ab:
+            rule = ab["rule"]
+            out_console.print(f"abstain rule: top probability < {rule['p_min']:.2f} or c10 < {rule['c10_min']:.1f} "
+                              f"(chosen on {rule.get('chosen_on', 'validation data')})")
+        rc = r["risk_coverage"]
+        t = Table("coverage", "acc (by probability)", "acc (by c10)", title=f"risk-coverage, {rc['level']} level")
+        byc = (rc["by_c10"] or {}).get("points") or [None] * len(rc["by_probability"]["points"])
+        for p, q in zip(rc["by_probability"]["points"], byc):
+            t.add_row(f"{p['coverage']:.2f}", fmt(p["accuracy"]),
+                      "-" if q is None else f"{q['accuracy']:.3f} (cov {q['coverage']:.2f})")
         out_console.print(t)
         t = Table("person height px", "windows", "accuracy (detector level)")
         for row in r["by_height_px"]:
@@ -149,9 +183,10 @@ def eval_cmd(
             t.add_row(f"{lo}-{hi if hi is not None else ''}", str(row["n"]),
                       "-" if row["accuracy"] is None else f"{row['accuracy']:.3f}")
         out_console.print(t)
-        sel = r["rollout"]["selective"]["0.8"]
-        acc = "-" if sel["accuracy"] is None else f"{sel['accuracy']:.3f}"
-        out_console.print(f"c10 >= 0.8: accuracy {acc} at coverage {sel['coverage']:.2f} (detector level)")
+        sel = (r["rollout"]["selective"] or {}).get("0.8")
+        if sel:
+            acc = "-" if sel["accuracy"] is None else f"{sel['accuracy']:.3f}"
+            out_console.print(f"c10 >= 0.8: accuracy {acc} at coverage {sel['coverage']:.2f} (detector level)")
         out_console.print(f"confusion matrix: {r['confusion_png']}; report: {r['report_json']}")
     emit(report, as_json, text)
 

@@ -205,6 +205,16 @@ def _load_intent(opts: EvalOptions):
         return None, None, "no intent model (no shipped checkpoint)"
 
 
+def _describe_classifier(clf) -> dict | None:
+    """What ``metrics.json``, the figure and the table say about the intent classifier."""
+    if clf is None:
+        return None
+    from rangebench.intent.classifier import classifier_caption
+
+    d = clf.describe()
+    return {**d, "caption": classifier_caption(d)}
+
+
 def _apply_intent(rows: list[dict], clf, seq_intent, series_frames: dict[tuple[int, int], tuple[list[int], list]],
                   dets_by_frame, show_progress: bool = False) -> None:
     """Fill ``intent_pred``/``c10`` of each row from its per-frame detections; a static
@@ -363,7 +373,7 @@ def run_eval(opts: EvalOptions) -> dict:
     clock.lap("detections_io_s")
     scored = protocol.rows(run, tracked, frames, opts.iou_min)
     scored.tracks_doc = {"tracker": tracker, **scored.tracks_doc}
-    intent_note = _intent(opts, scored, tracked.dets)
+    intent_note, intent_classifier = _intent(opts, scored, tracked.dets)
     clock.lap("metrics_s")
     table, summary = bin_table(scored.rows, edges, np.random.default_rng(opts.seed), opts.n_boot,
                                _ap_function(run, frames, results, scored.matches))
@@ -374,6 +384,7 @@ def run_eval(opts: EvalOptions) -> dict:
     result = _result(run, protocol.name, opts, det_cfg, tile_cfg, key, frames, results, scored, cached, tracker,
                      intent_note, edges, table, summary)
     result["by_view_elevation"] = by_elevation
+    result["intent_classifier"] = intent_classifier
     if tiler is not None:  # uniform runs keep today's metrics.json exactly
         result["tiling"] = _tiling_summary(tiler, frames)
     result["unmatched"] = unmatched
@@ -442,12 +453,13 @@ def _store(run: RunFolder, out: Path, tracked: Tracked, key: dict, frames: list[
     return results, detections_from_coco(results, frames), tracker
 
 
-def _intent(opts: EvalOptions, scored: Scored, dets_by_frame) -> str:
-    """Fill the rows' intent predictions when a classifier is available; returns the note."""
+def _intent(opts: EvalOptions, scored: Scored, dets_by_frame) -> tuple[str, dict | None]:
+    """Fill the rows' intent predictions when a classifier is available; returns the note
+    and what the outputs say about the classifier."""
     clf, seq_intent, note = _load_intent(opts)
     if clf is not None:
         _apply_intent(scored.rows, clf, seq_intent, scored.per_char, dets_by_frame, opts.progress)
-    return note
+    return note, _describe_classifier(clf)
 
 
 def _static_footnote(rows: list[dict]) -> str | None:
@@ -491,7 +503,8 @@ def _write_outputs(run, out: Path, opts, result, scored: Scored, dets, frames, t
                 subtitle="" if stride == 1 else stride_note(stride),
                 intent_note=None if result["intent"] == "ok" else result["intent"], threshold_range=crossing,
                 threshold_ci={s: v["drop_below_range_ci_m"] for s, v in summary["series"].items()},
-                intent_footnote=_static_footnote(scored.rows), unmatched=_plain(result["unmatched"]))
+                intent_footnote=_static_footnote(scored.rows), unmatched=_plain(result["unmatched"]),
+                intent_caption=(result.get("intent_classifier") or {}).get("caption"))
     clock.lap("figure_s")
     outputs = ["detections.json", "tracks.json", "metrics.csv", "metrics.json", "figure.png", "eval_manifest.json"]
     if opts.rerun:

@@ -59,7 +59,23 @@ class IntentClassifier:
         self.window: int = int(meta["window"])
         self.horizon: int = int(meta["horizon"])
         self.model_name: str = meta["model"]
+        self.has_forecast = True
+        self.kind = "rangebench checkpoint"
         self._torch = torch
+
+    def describe(self) -> dict:
+        """What the outputs say about this classifier: name, file, classes, whether they
+        include ``none``, what it was trained on, its abstain rule."""
+        tr = self.meta.get("training") or {}
+        trained_on = tr.get("trained_on")
+        if not trained_on and tr:
+            d = tr.get("data") or {}
+            trained_on = (f"procedural motion library only (rangebench.bodies.motions), "
+                          f"{len(d.get('classes') or self.classes)} classes; no real motion")
+        return {"name": self.model_name, "kind": self.kind, "path": self.path, "classes": list(self.classes),
+                "includes_none": "none" in self.classes, "forecast": True,
+                "trained_on": trained_on or "not recorded", "abstain": self.meta.get("abstain"),
+                "held_out_accuracy": (tr.get("held_out") or {}).get("accuracy")}
 
     def _forward(self, feats: np.ndarray, mask: np.ndarray, batch_size: int = 512):
         """Normalised (N, W, 17, 2) + (N, W, 17) -> logits (N, K), forecast (N, H, 17, 2)."""
@@ -142,6 +158,18 @@ class IntentClassifier:
         return self.rollout_features(*nz.normalize_keypoints(xy, conf), steps=steps)
 
 
+def classifier_caption(desc: dict) -> str:
+    """One line naming a classifier for figures and tables: name, classes (with or
+    without ``none``), what it was trained on, whether it forecasts (c10)."""
+    k = len(desc["classes"])
+    tr = str(desc.get("trained_on") or "not declared")
+    if tr.startswith("procedural motion library"):
+        tr = "synthetic procedural motion only"
+    none = "incl. 'none'" if desc.get("includes_none") else "no 'none' class"
+    c10 = "" if desc.get("forecast") else "; no forecast, no c10"
+    return f"{desc['name']} ({desc['kind']}): {k} classes, {none}; trained on {tr}{c10}"
+
+
 def _softmax(z: np.ndarray) -> np.ndarray:
     z = z - z.max(axis=-1, keepdims=True)
     e = np.exp(z)
@@ -149,7 +177,7 @@ def _softmax(z: np.ndarray) -> np.ndarray:
 
 
 def save_checkpoint(path: str | Path, model, *, classes: Sequence[str], hparams: dict,
-                    training: dict | None = None) -> Path:
+                    training: dict | None = None, abstain: dict | None = None) -> Path:
     """Write a checkpoint atomically (see the module docstring for the layout)."""
     import json
 
@@ -169,23 +197,34 @@ def save_checkpoint(path: str | Path, model, *, classes: Sequence[str], hparams:
         "training": training,
         "versions": {"rangebench": __version__, "torch": torch.__version__.split("+")[0]},
     }
+    if abstain:
+        ckpt["abstain"] = json.loads(to_json(abstain))
     path = Path(path)
     with atomic_path(path) as tmp:
         torch.save(ckpt, tmp)
     return path
 
 
-def load_classifier(path: str | Path | None = None) -> IntentClassifier:
-    """Load an intent checkpoint; ``None`` = the shipped default in ``rangebench/data/intent/``.
+def load_classifier(path: str | Path | None = None):
+    """Load an intent model; ``None`` = the shipped checkpoint in ``rangebench/data/intent/``.
 
-    A missing, corrupt or foreign file, or one made with another normalisation version,
-    raises ``RangebenchError`` naming the file.
+    Accepts rangebench checkpoints, ``.onnx`` files and TorchScript files (each with a
+    sidecar JSON) and Python entry points ``package.module:factory``
+    (``rangebench.intent.external``). A missing, corrupt or foreign file, or one made
+    with another normalisation version, raises ``RangebenchError`` naming the file.
     """
     import torch
 
+    from rangebench.intent import external
     from rangebench.intent.models import build_model
 
+    if isinstance(path, str) and external.ENTRY_POINT.match(path) and not Path(path).exists():
+        return external.load_entry_point(path)
     p = Path(path) if path is not None else DEFAULT_CHECKPOINT
+    if p.suffix.lower() == ".onnx" and p.is_file():
+        return external.load_onnx(p)
+    if p.is_file() and external.is_torchscript(p):
+        return external.load_torchscript(p)
     if not p.is_file():
         hint = " (the shipped checkpoint is missing: run scripts/train_intent.py)" if path is None else ""
         raise RangebenchError(f"{p}: intent checkpoint not found{hint}")

@@ -61,37 +61,60 @@ MIRROR = (0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15)
 _DROP_WEIGHT = np.array([1.3] * 5 + [0.7, 0.7, 1.0, 1.0, 1.3, 1.3, 0.8, 0.8, 1.0, 1.0, 1.2, 1.2])
 
 
-def motion_library_source(intent: str, motion_seed: int, n_frames: int) -> np.ndarray:
+def motion_library_source(intent: str, motion_seed: int, n_frames: int, variety: bool = False) -> np.ndarray:
     """3-D COCO keypoints (T, 17, 3) of the project's procedural motion library."""
     from rangebench.bodies.keypoints import coco_keypoints_3d
     from rangebench.bodies.motions import generate_motion
 
-    return np.asarray(coco_keypoints_3d(generate_motion(intent, motion_seed, n_frames=n_frames, fps=30)), float)
+    m = generate_motion(intent, motion_seed, n_frames=n_frames, fps=30, variety=variety)
+    return np.asarray(coco_keypoints_3d(m), float)
 
 
 _ANNY = {}
 
 
-def anny_keypoints_source(intent: str, motion_seed: int, n_frames: int) -> np.ndarray:
+def anny_keypoints_source(intent: str, motion_seed: int, n_frames: int, variety: bool = False) -> np.ndarray:
     """3-D COCO keypoints (T, 17, 3) of the same motion on the anny body (its keypoint
     regressor on the posed mesh: the definition the placement ground truth uses)."""
     from rangebench.bodies import generate_motion, get_body
 
     if "body" not in _ANNY:
         _ANNY["body"] = get_body("anny", lod="low")
-    posed = _ANNY["body"].pose(generate_motion(intent, motion_seed, n_frames=n_frames, fps=30))
+    posed = _ANNY["body"].pose(generate_motion(intent, motion_seed, n_frames=n_frames, fps=30, variety=variety))
     return np.stack([posed.keypoints_3d(t) for t in range(n_frames)]).astype(float)
 
 
 KEYPOINT_SOURCES = {"fk": motion_library_source, "anny": anny_keypoints_source}
 
 
-def mixed_keypoints_source(intent: str, motion_seed: int, n_frames: int) -> np.ndarray:
+def mixed_keypoints_source(intent: str, motion_seed: int, n_frames: int, variety: bool = False) -> np.ndarray:
     """FK keypoints for even motion seeds, anny-regressor keypoints for odd ones."""
-    return KEYPOINT_SOURCES["anny" if motion_seed % 2 else "fk"](intent, motion_seed, n_frames)
+    return KEYPOINT_SOURCES["anny" if motion_seed % 2 else "fk"](intent, motion_seed, n_frames, variety)
 
 
 KEYPOINT_SOURCES["mixed"] = mixed_keypoints_source
+
+
+def with_variety(source: KeypointSource) -> KeypointSource:
+    """The same keypoint source on the motion library's ``variety=True`` motions."""
+    def varied(intent: str, motion_seed: int, n_frames: int) -> np.ndarray:
+        return source(intent, motion_seed, n_frames, True)
+
+    return varied
+
+
+def definition_jitter(rng: np.random.Generator, body: np.ndarray) -> np.ndarray:
+    """Another skeleton's keypoint definition (T, 17, 3): hip width x 0.75-1.35 and
+    shoulder width x 0.9-1.12 about their midpoints, hips shifted up or down by up to
+    8 cm (mocap hip joints vs COCO hips), the face up or down by up to 5 cm."""
+    b = body.copy()
+    for (l, r), lo, hi in (((11, 12), 0.75, 1.35), ((5, 6), 0.9, 1.12)):
+        mid = 0.5 * (b[:, l] + b[:, r])
+        k = rng.uniform(lo, hi)
+        b[:, l], b[:, r] = mid + k * (b[:, l] - mid), mid + k * (b[:, r] - mid)
+    b[:, 11:13, 2] += rng.uniform(-0.08, 0.08)
+    b[:, 0:5, 2] += rng.uniform(-0.05, 0.05)
+    return b
 
 
 def motion_seed(split: str, seed: int, k: int) -> int:
@@ -120,6 +143,8 @@ class DataConfig:
     mirror: bool = True
     keypoint_offset_m: tuple[float, float] = (0.05, 0.03)  # sd of per-window joint offsets: face, body
     keypoints: str = "fk"  # 3-D keypoint definition when no source is given: fk | anny | mixed
+    variety: bool = False  # the motion library's variety=True motions (walking, one-handed, dance steps...)
+    definition_jitter: bool = False  # per-view hip/shoulder width and hip/face height changes
     max_drift_mps: float = 2.0
     fps: float = 30.0
     sizes_px: tuple[tuple[int, int], ...] = ((3840, 2160), (1920, 1080))
@@ -250,6 +275,25 @@ def _project_view(kp3d: np.ndarray, cam, pose, drift, anchor, yaw_char: float, f
     return pr.uv_px.reshape(T, 17, 2), pr.visible.reshape(T, 17)
 
 
+def fixed_view_track(kp3d: np.ndarray, *, altitude_m: float, ground_range_m: float, size_px=(3840, 2160),
+                     dfov_deg: float = 82.0, yaw_char_rad: float | None = None, fps: float = 30.0):
+    """Clean keypoints of a 3-D track (T, 17, 3) (character frame) seen by a hovering
+    drone camera ``ground_range_m`` away at ``altitude_m``, aimed at the body's start
+    point; the character faces the drone at its start unless ``yaw_char_rad`` is given.
+    Returns xy (T, 17, 2) px, conf (T, 17) (0.95 in the image, 0 outside) and the
+    standing person's image height (px) at the start."""
+    cam = geo.intrinsics(int(size_px[0]), int(size_px[1]), dfov_deg=dfov_deg)
+    start = kp3d[0, 11:13].mean(axis=0)
+    anchor = np.array([0.0, float(ground_range_m), 0.0]) - [start[0], start[1], 0.0]
+    pitch = -math.atan2(altitude_m - 0.9, ground_range_m)
+    pose = geo.camera_pose([0.0, 0.0, float(altitude_m)], pitch_rad=pitch, yaw_rad=0.0)
+    # facing the drone (south, -y) means turning the +y-facing character by pi
+    yaw = math.pi if yaw_char_rad is None else float(yaw_char_rad)
+    uv, vis = _project_view(kp3d, cam, pose, np.zeros(3), anchor, yaw, fps)
+    hpx = float(geo.person_height_px(cam, pose, np.array([[0.0, ground_range_m, 0.0]]))[0])
+    return uv, np.where(vis, 0.95, 0.0), hpx
+
+
 def make_windows(split: str, seed: int, cfg: DataConfig | None = None, *, source: KeypointSource | None = None,
                  level: float | None = None, on_progress: Callable[[int, int], None] | None = None) -> WindowSet:
     """Build a window set.
@@ -266,7 +310,9 @@ def make_windows(split: str, seed: int, cfg: DataConfig | None = None, *, source
     cfg = cfg or DataConfig()
     if source is None and cfg.keypoints not in KEYPOINT_SOURCES:
         raise ValueError(f"keypoints must be one of {', '.join(KEYPOINT_SOURCES)}, got {cfg.keypoints!r}")
-    source = source or KEYPOINT_SOURCES[cfg.keypoints]
+    if source is None:
+        source = KEYPOINT_SOURCES[cfg.keypoints]
+        source = with_variety(source) if cfg.variety else source
     rng = np.random.default_rng([list(SPLIT_BASE).index(split), seed])
     W, Hz = cfg.window, cfg.horizon
     out: dict[str, list] = {k: [] for k in ("obs_xy", "obs_conf", "fut_xy", "fut_valid", "label", "motion_seed",
@@ -288,6 +334,8 @@ def make_windows(split: str, seed: int, cfg: DataConfig | None = None, *, source
                 # another keypoint definition: constant per-joint offsets for the window
                 sd = np.where(np.arange(17) < 5, cfg.keypoint_offset_m[0], cfg.keypoint_offset_m[1])
                 body = body + rng.normal(0.0, 1.0, (17, 3)) * sd[:, None]
+                if cfg.definition_jitter:
+                    body = definition_jitter(rng, body)
                 cam, pose, drift, anchor, yaw_char, slant = sample_view(rng, cfg)
                 uv, vis = _project_view(body[start:start + W + Hz], cam, pose, drift, anchor, yaw_char, cfg.fps)
                 hpx = float(camera.person_height_px(cam, pose, anchor[None])[0])

@@ -50,8 +50,11 @@ def sequence_intent(clf: IntentClassifier, kpt_xy_px, kpt_conf, present, *, stri
 
     Returns ``intent`` (majority vote over the windows' first predictions; ties go to the
     highest mean probability; None without a window), ``c10`` (mean of the windows' c10;
-    None without a window), ``n_windows``, ``window_intents``, ``window_starts``,
-    ``window_c10`` and ``probs`` (mean class probabilities over windows, or None).
+    None without a window or for a classifier without a forecast, which has no rollout),
+    ``n_windows``, ``window_intents``, ``window_starts``, ``window_c10``, ``probs`` (mean
+    class probabilities over windows, or None), ``window_pmax`` (top probability per
+    window) and ``n_abstained`` (windows the classifier's abstain rule, if it has one,
+    would not answer).
     """
     xy, conf, starts = track_windows(kpt_xy_px, kpt_conf, present, window=clf.window, stride=stride,
                                      min_present=min_present)
@@ -64,7 +67,14 @@ def sequence_intent(clf: IntentClassifier, kpt_xy_px, kpt_conf, present, *, stri
     votes = np.bincount(first, minlength=len(clf.classes))
     tied = np.flatnonzero(votes == votes.max())
     winner = int(tied[np.argmax(mean_p[tied])])
-    window_c10 = [c10_score(row) for row in preds]
-    return {"intent": clf.classes[winner], "c10": float(np.mean(window_c10)), "n_windows": len(starts),
-            "window_intents": [clf.classes[i] for i in first], "window_starts": starts,
-            "window_c10": window_c10, "probs": mean_p.tolist()}
+    forecast = getattr(clf, "has_forecast", True)
+    window_c10 = [c10_score(row) for row in preds] if forecast else []
+    pmax = probs[:, 0].max(axis=1)
+    rule = (getattr(clf, "meta", None) or {}).get("abstain")
+    n_abst = 0
+    if rule:
+        c = np.asarray(window_c10) if forecast else np.ones(len(first))
+        n_abst = int(((pmax < rule.get("p_min", 0.0) - 1e-9) | (c < rule.get("c10_min", 0.0) - 1e-9)).sum())
+    return {"intent": clf.classes[winner], "c10": float(np.mean(window_c10)) if forecast else None,
+            "n_windows": len(starts), "window_intents": [clf.classes[i] for i in first], "window_starts": starts,
+            "window_c10": window_c10, "probs": mean_p.tolist(), "window_pmax": pmax.tolist(), "n_abstained": n_abst}

@@ -149,20 +149,30 @@ def rollout_metrics(preds: np.ndarray, y_true: np.ndarray, n_classes: int) -> di
     return {"running_accuracy": running.tolist(), "c10_mean": float(c10.mean()), "selective": sel, "c10_bins": bins}
 
 
-def evaluate_windows(clf: IntentClassifier, ws) -> dict:
+def evaluate_windows(clf, ws) -> dict:
     """Held-out metrics of a classifier on a ``WindowSet``: classification metrics of
-    the observed window's prediction, rollout metrics, forecast error (normalised
-    units) and the raw predictions (``_pred`` (N,), ``_c10`` (N,))."""
-    t = ws.tensors()
-    preds, _ = clf.rollout_features(t["feats"], t["mask"], steps=ROLLOUT_STEPS)
-    _, fc = clf._forward(t["feats"], t["mask"])
-    tm = t["target_mask"]
-    fde = float((((fc - t["target"]) ** 2).sum(-1) * tm).sum() / (2 * max(tm.sum(), 1)))
+    the observed window's prediction, rollout metrics (None for a classifier without a
+    forecast), forecast error (normalised units; rangebench checkpoints only) and the
+    raw predictions (``_pred`` (N,), ``_c10`` (N,) (NaN without a forecast), ``_pmax``
+    (N,) top-class probability)."""
+    preds, probs = clf.rollout(ws.obs_xy, ws.obs_conf, steps=ROLLOUT_STEPS)
+    probs0 = probs[:, 0]
     out = classification_metrics(ws.label, preds[:, 0], clf.classes)
-    out.update(rollout_metrics(preds, ws.label, len(clf.classes)))
-    out["forecast_mse"] = fde
+    forecast = getattr(clf, "has_forecast", True)
+    if forecast:
+        out.update(rollout_metrics(preds, ws.label, len(clf.classes)))
+    else:
+        out.update({"running_accuracy": None, "c10_mean": None, "selective": None, "c10_bins": None,
+                    "c10_note": "no forecast: no rollout, no c10"})
+    out["forecast_mse"] = None
+    if isinstance(clf, IntentClassifier):
+        t = ws.tensors()
+        _, fc = clf._forward(t["feats"], t["mask"])
+        tm = t["target_mask"]
+        out["forecast_mse"] = float((((fc - t["target"]) ** 2).sum(-1) * tm).sum() / (2 * max(tm.sum(), 1)))
     out["_pred"] = preds[:, 0]
-    out["_c10"] = np.array([c10_score(r) for r in preds])
+    out["_c10"] = np.array([c10_score(r) for r in preds]) if forecast else np.full(len(preds), np.nan)
+    out["_pmax"] = probs0.max(axis=1)
     return out
 
 
@@ -215,20 +225,22 @@ def save_confusion_png(path, cm, classes, title: str = "") -> None:
 EVAL_LEVELS = {"clean": 0.0, "mild": 0.5, "detector": 1.0, "heavy": 2.0}
 
 
-def cached_source(source=None, keypoints: str = "fk"):
+def cached_source(source=None, keypoints: str = "fk", variety: bool = False):
     """Memoise a keypoint source so several corruption levels reuse the same motions."""
     from functools import lru_cache
 
-    from rangebench.intent.data import KEYPOINT_SOURCES
+    from rangebench.intent.data import KEYPOINT_SOURCES, with_variety
 
     if source is None and keypoints not in KEYPOINT_SOURCES:
         raise ValueError(f"keypoints must be one of {', '.join(KEYPOINT_SOURCES)}, got {keypoints!r}")
-    return lru_cache(maxsize=None)(source or KEYPOINT_SOURCES[keypoints])
+    if source is None:
+        source = with_variety(KEYPOINT_SOURCES[keypoints]) if variety else KEYPOINT_SOURCES[keypoints]
+    return lru_cache(maxsize=None)(source)
 
 
 def evaluate_classifier(clf: IntentClassifier, *, seed: int = 1, n_motions_per_class: int = 20,
                         views_per_motion: int = 3, source=None, keypoints: str = "mixed",
-                        levels: dict[str, float] | None = None,
+                        levels: dict[str, float] | None = None, variety: bool | None = None,
                         on_progress: Callable[[str, int, int], None] | None = None) -> dict:
     """Held-out evaluation on synthetic windows from test-split motion seeds.
 
@@ -237,14 +249,19 @@ def evaluate_classifier(clf: IntentClassifier, *, seed: int = 1, n_motions_per_c
     are on clean windows; ``by_level`` holds each level's metrics; ``by_height_px`` the
     detector-level accuracy per person pixel height; ``rollout`` the running accuracy
     and c10 selective prediction at the detector level. ``keypoints`` picks the 3-D
-    keypoint definition (``data.KEYPOINT_SOURCES``: fk, anny, mixed).
+    keypoint definition (``data.KEYPOINT_SOURCES``: fk, anny, mixed). ``variety`` (the
+    motion library's wider ``variety=True`` motions; default: as the classifier was
+    trained). ``risk_coverage`` (detector level) ranks windows by top-class probability
+    and by c10; ``abstain`` applies the classifier's abstain rule when it has one.
     """
     from rangebench.intent.data import DataConfig, make_windows
 
     levels = levels or EVAL_LEVELS
-    src = cached_source(source, keypoints)
+    if variety is None:
+        variety = bool(((clf.meta.get("training") or {}).get("data") or {}).get("variety", False))
+    src = cached_source(source, keypoints, variety)
     cfg = DataConfig(n_motions_per_class=n_motions_per_class, views_per_motion=views_per_motion,
-                     classes=tuple(clf.classes))
+                     classes=tuple(clf.classes), variety=variety)
     by_level, sets = {}, {}
     for name, lv in levels.items():
         ws = make_windows("test", seed, cfg, source=src, level=lv,
@@ -264,22 +281,102 @@ def evaluate_classifier(clf: IntentClassifier, *, seed: int = 1, n_motions_per_c
            "by_height_px": accuracy_by_height(sets[ref][0], sets[ref][1]["_pred"]),
            "rollout": {"level": ref, **{k: by_level[ref][k] for k in ("running_accuracy", "c10_mean", "selective",
                                                                       "c10_bins")}},
-           "confusion_by_level": {k: v["confusion"] for k, v in by_level.items()}}
+           "confusion_by_level": {k: v["confusion"] for k, v in by_level.items()}, "variety": variety}
+    ref_ws, ref_m = sets[ref]
+    correct = ref_m["_pred"] == ref_ws.label
+    out["risk_coverage"] = {"level": ref, "by_probability": risk_coverage(correct, ref_m["_pmax"]),
+                            "by_c10": (risk_coverage(correct, ref_m["_c10"])
+                                       if np.isfinite(ref_m["_c10"]).all() else None)}
+    rule = clf.meta.get("abstain")
+    if rule:
+        out["abstain"] = {lv: abstain_metrics(m["_pred"], ws.label, m["_pmax"], m["_c10"], rule, clf.classes)
+                          for lv, (ws, m) in sets.items()}
+        out["abstain"]["rule"] = rule
+    if "none" in clf.classes:
+        out["none_rates"] = {lv: none_rates(m["_pred"], ws.label, clf.classes) for lv, (ws, m) in sets.items()}
     return out
+
+
+def risk_coverage(correct: np.ndarray, score: np.ndarray, n_points: int = 10) -> dict:
+    """Selective prediction: keep the windows with the highest ``score`` (N,); accuracy
+    and risk (1 - accuracy) at coverages 0.1 .. 1.0, and the area under the risk-coverage
+    curve (AURC, lower is better; ties in the score are kept together)."""
+    correct = np.asarray(correct, bool)
+    score = np.asarray(score, float)
+    n = len(correct)
+    if n == 0:
+        return {"points": [], "aurc": None}
+    order = np.argsort(-score, kind="stable")
+    cum = np.cumsum(correct[order]) / np.arange(1, n + 1)
+    pts = []
+    for cov in np.linspace(1.0 / n_points, 1.0, n_points):
+        k = max(int(round(cov * n)), 1)
+        thr = score[order][k - 1]
+        keep = score >= thr  # the whole tie group at the cut
+        pts.append({"coverage": float(keep.mean()), "threshold": float(thr),
+                    "accuracy": float(correct[keep].mean()), "risk": float(1 - correct[keep].mean())})
+    return {"points": pts, "aurc": float(np.mean(1 - cum))}
+
+
+def abstain_mask(pmax: np.ndarray, c10: np.ndarray, rule: dict) -> np.ndarray:
+    """(N,) bool: windows the rule abstains on (top probability under ``p_min`` or c10
+    under ``c10_min``)."""
+    return (np.asarray(pmax) < float(rule.get("p_min", 0.0)) - 1e-9) | \
+        (np.asarray(c10) < float(rule.get("c10_min", 0.0)) - 1e-9)
+
+
+def abstain_metrics(pred, label, pmax, c10, rule: dict, classes) -> dict:
+    """Coverage and accuracy on the windows an abstain rule answers."""
+    ab = abstain_mask(pmax, c10, rule)
+    keep = ~ab
+    hit = np.asarray(pred) == np.asarray(label)
+    return {"coverage": float(keep.mean()), "accuracy_answered": float(hit[keep].mean()) if keep.any() else None,
+            "accuracy_all": float(hit.mean()), "n": int(len(hit))}
+
+
+def choose_abstain_rule(pred, label, pmax, c10, *, min_coverage: float = 0.7) -> dict:
+    """The (p_min, c10_min) pair with the best accuracy on the answered windows among
+    those that answer at least ``min_coverage`` of them (validation data)."""
+    best = None
+    hit = np.asarray(pred) == np.asarray(label)
+    for p_min in np.round(np.arange(0.0, 0.96, 0.05), 2):
+        for c_min in (0.0, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0):
+            keep = ~abstain_mask(pmax, c10, {"p_min": p_min, "c10_min": c_min})
+            if keep.mean() < min_coverage:
+                continue
+            acc = float(hit[keep].mean())
+            if best is None or acc > best["val_accuracy_answered"] + 1e-12:
+                best = {"p_min": float(p_min), "c10_min": float(c_min), "val_accuracy_answered": acc,
+                        "val_coverage": float(keep.mean()), "val_accuracy_all": float(hit.mean())}
+    return {**best, "min_coverage": min_coverage}
+
+
+def none_rates(pred, label, classes) -> dict:
+    """``none`` recall and the share of signalling windows called ``none``."""
+    k = list(classes).index("none")
+    pred, label = np.asarray(pred), np.asarray(label)
+    is_none = label == k
+    return {"none_recall": float((pred[is_none] == k).mean()) if is_none.any() else None,
+            "signalling_called_none": float((pred[~is_none] == k).mean()) if (~is_none).any() else None,
+            "n_none": int(is_none.sum()), "n_signalling": int((~is_none).sum())}
 
 
 def train_recipe(model: str = "cnn_lstm", *, epochs: int = 12, seed: int = 0, n_motions_per_class: int = 60,
                  views_per_motion: int = 6, lr: float = 2e-3, batch_size: int = 32, hparams: dict | None = None,
-                 keypoints: str = "mixed", source=None, on_data=None, on_epoch=None):
+                 keypoints: str = "mixed", source=None, classes: tuple[str, ...] | None = None,
+                 variety: bool = False, definition_jitter: bool = False, on_data=None, on_epoch=None):
     """Build the training set (train-split motion seeds of ``seed``) and train one model.
 
-    Returns (model, info) with ``info`` = the training metadata stored in checkpoints.
+    ``classes`` default: the ten intents. Returns (model, info) with ``info`` = the
+    training metadata stored in checkpoints.
     """
     from rangebench.intent.data import DataConfig, make_windows
     from rangebench.intent.models import DEFAULT_HPARAMS
+    from rangebench.types import INTENTS
 
     t0 = time.perf_counter()
-    cfg = DataConfig(n_motions_per_class=n_motions_per_class, views_per_motion=views_per_motion, keypoints=keypoints)
+    cfg = DataConfig(n_motions_per_class=n_motions_per_class, views_per_motion=views_per_motion, keypoints=keypoints,
+                     classes=tuple(classes or INTENTS), variety=variety, definition_jitter=definition_jitter)
     ws = make_windows("train", seed, cfg, source=source, on_progress=on_data)
     t_data = time.perf_counter() - t0
     tcfg = TrainConfig(model=model, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)

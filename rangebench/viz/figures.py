@@ -28,14 +28,16 @@ def _series_arrays(bins: list[dict], series: str, key: str):
 def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle: str = "",
                 intent_note: str | None = "no intent model", threshold_range: dict | None = None,
                 threshold_ci: dict | None = None, intent_footnote: str | None = None,
-                unmatched: dict | None = None) -> Path:
+                unmatched: dict | None = None, intent_caption: str | None = None) -> Path:
     """Three panels like the paper's Park figure: detection rate, visible keypoints and
     intent accuracy per distance bin, one line per source series with 95% bootstrap
     intervals; empty bins are gaps. ``subtitle``: e.g. the stride note. ``threshold_range``: series -> range (m) where the
     detection rate drops below 0.5, drawn as a marker on the first panel and, with its
     95% interval from ``threshold_ci`` (series -> [lo, hi]), named in the legend;
     ``intent_footnote``: a line under the intent panel (e.g. why a series has no intent).
-    ``unmatched``: eval's unmatched-detections summary (``evaluate.unmatched``), drawn as a fourth panel."""
+    ``unmatched``: eval's unmatched-detections summary (``evaluate.unmatched``), drawn as a fourth panel.
+    ``intent_caption`` names the intent classifier (what it is, its classes, what it was
+    trained on) over the intent panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -80,6 +82,10 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
 
             ax.text(0.5, 0.03, textwrap.fill(intent_footnote, 48), transform=ax.transAxes, ha="center",
                     va="bottom", fontsize=8.5, color="0.35")
+        if key == "intent_accuracy" and intent_caption:
+            import textwrap
+
+            ax.set_title(textwrap.fill(intent_caption, 60), fontsize=8, color="0.25")
     fp_legend = unmatched_panel(axes[3], fp_bins, labels, unmatched["overall"]) if fp_bins else ([], [])
     axes[0].axhline(0.5, color="0.5", lw=0.8, ls="--")
     # characters per bin, per series, along the top of the first panel: how much each marker rests on
