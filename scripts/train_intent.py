@@ -10,7 +10,7 @@ wider ``variety=True`` motions (timing, amplitude, walking or stepping while sig
 one-handed versions, dance steps and spins), eleven classes (the ten intents and
 ``none``: walking, standing, looking around, shrugging, stretching, a phone...),
 ``--n-motions`` per class from the train split, ``--views`` random drone views each (half
-mirrored), corruption levels mixed (0 / 0.5 / 1 / 1.5), keypoints from both definitions
+mirrored; twice as many for the more varied ``none``), corruption levels mixed (0 / 0.5 / 1 / 1.5), keypoints from both definitions
 (FK and the anny body's regressor, ``keypoints="mixed"``) plus per-view keypoint-definition
 jitter (hip / shoulder width, hip and face height); windows with too little data are
 dropped as the evaluator drops them. Model: dual-task (1.0 x keypoint L2 + 0.3 x
@@ -37,7 +37,7 @@ from rangebench.runio import git_revision, write_json_atomic  # noqa: E402
 from rangebench.types import CLASSES  # noqa: E402
 
 RECIPE = {"model": "cnn_lstm", "epochs": 40, "seed": 0, "n_motions_per_class": 80, "views_per_motion": 10,
-          "lr": 2e-3, "batch_size": 32, "keypoints": "mixed", "variety": True, "definition_jitter": True}
+          "lr": 2e-3, "batch_size": 32, "keypoints": "mixed", "variety": True, "definition_jitter": True, "none_view_factor": 2}
 VALIDATION = {"seed": 9, "n_motions_per_class": 12, "views_per_motion": 3, "level": 1.0, "min_coverage": 0.7}
 
 
@@ -66,6 +66,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--eval-seed", type=int, default=1)
     ap.add_argument("--eval-motions", type=int, default=20)
+    ap.add_argument("--none-view-factor", type=int, default=RECIPE["none_view_factor"],
+                    help="Views of each 'none' motion, as a multiple of --views.")
     ap.add_argument("--note", default="", help="Why this run differs from the recipe (kept in the JSON).")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
@@ -74,7 +76,7 @@ def main() -> None:
     net, info = train_recipe(args.model, epochs=args.epochs, seed=args.seed, n_motions_per_class=args.n_motions,
                              views_per_motion=args.views, lr=RECIPE["lr"], batch_size=RECIPE["batch_size"],
                              keypoints=RECIPE["keypoints"], classes=CLASSES, variety=RECIPE["variety"],
-                             definition_jitter=RECIPE["definition_jitter"])
+                             definition_jitter=RECIPE["definition_jitter"], none_view_factor=args.none_view_factor)
     meta = {"classes": CLASSES, "window": net.window, "horizon": net.horizon, "model": args.model,
             "training": {"data": info["data"]}}
     clf = IntentClassifier(net, meta)

@@ -231,6 +231,7 @@ def test_place_drives_avatars_from_a_motion_folder(tmp_path):
     a = avatar_motion(cfg, "surprise", 4, 60, 30.0)
     assert a.n_frames == 60 and a.intent == "surprise"
     assert np.allclose(a.body_pose, avatar_motion(cfg, "surprise", 4, 60, 30.0).body_pose)
+    assert placement_intents(PlaceConfig(with_none=True))[-1] == "none" and len(placement_intents(PlaceConfig())) == 10
     # runs without a motion folder keep their config fingerprint
     assert "motions" not in PlaceConfig().to_dict() and PlaceConfig(motions=str(tmp_path)).fingerprint() != \
         PlaceConfig().fingerprint()

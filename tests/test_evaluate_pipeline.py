@@ -133,6 +133,10 @@ def test_intent_columns_filled_by_a_real_classifier(tmp_path):
     assert e["intent_accuracy"] == (1.0 if row["intent_pred"] == "go away" else 0.0)
     assert e["c10_mean"] == pytest.approx(row["c10"])
     assert e["coverage_c10_0.8"] == (1.0 if row["c10"] >= 0.8 else 0.0)
+    # metrics.json names the classifier: this one has ten classes, no 'none', no training record
+    ic = json.loads((run / "metrics.json").read_text())["intent_classifier"]
+    assert ic["name"] == "mlp" and ic["path"] == str(ckpt) and ic["includes_none"] is False
+    assert ic["caption"] == "mlp (rangebench checkpoint): 10 classes, no 'none' class; trained on not recorded"
 
 
 def test_park_stride_evaluates_every_kth_frame_and_says_so(tmp_path):

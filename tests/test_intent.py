@@ -224,3 +224,26 @@ def test_same_seed_same_weights():
         assert torch.equal(a, b)
     other = train_model(t, TrainConfig(model="mlp", epochs=2, seed=4), n_classes=2)[1]
     assert other[-1]["loss"] != runs[0][1][-1]["loss"]
+
+
+def test_risk_coverage_abstain_rule_and_none_rates_on_known_values():
+    from rangebench.intent.train import abstain_metrics, choose_abstain_rule, none_rates, risk_coverage
+
+    # ten windows: the five most confident are right, then two right among the rest
+    score = np.array([0.99, 0.95, 0.9, 0.85, 0.8, 0.6, 0.55, 0.5, 0.45, 0.4])
+    correct = np.array([1, 1, 1, 1, 1, 0, 1, 0, 1, 0], bool)
+    rc = risk_coverage(correct, score, n_points=2)
+    assert [p["coverage"] for p in rc["points"]] == [0.5, 1.0]
+    assert [p["accuracy"] for p in rc["points"]] == [1.0, 0.7]
+    assert rc["aurc"] == pytest.approx(np.mean(1 - np.cumsum(correct) / np.arange(1, 11)))
+    pred, label = np.where(correct, 0, 1), np.zeros(10, int)
+    c10 = np.array([1.0, 1.0, 0.9, 0.9, 1.0, 0.5, 0.9, 0.6, 0.7, 0.5])
+    rule = choose_abstain_rule(pred, label, score, c10, min_coverage=0.5)
+    # answering the five sure windows is all right; nothing answering fewer is allowed
+    assert rule["val_accuracy_answered"] == 1.0 and rule["val_coverage"] >= 0.5
+    m = abstain_metrics(pred, label, score, c10, rule, ["a", "b"])
+    assert m["accuracy_answered"] == 1.0 and m["accuracy_all"] == 0.7 and m["coverage"] == rule["val_coverage"]
+    classes = ["go away", "none"]
+    r = none_rates(np.array([1, 1, 0, 1, 0, 0]), np.array([1, 1, 1, 0, 0, 0]), classes)
+    assert r == {"none_recall": pytest.approx(2 / 3), "signalling_called_none": pytest.approx(1 / 3),
+                 "n_none": 3, "n_signalling": 3}

@@ -196,3 +196,28 @@ def test_cli_preview(tmp_path):
     assert info["n_frames"] == 40 and info["codec"] == "h264" and info["width_px"] == 160
     r = run_cli("avatars", "preview", tmp_path / "none.npz", "--out", tmp_path / "q.mp4")
     assert r.returncode == 1 and "none.npz: motion file not found" in r.stderr
+
+
+def test_none_motions_walk_or_stand_with_feet_on_the_floor():
+    from rangebench.bodies.keypoints import coco_keypoints_3d
+
+    travel = []
+    for s in range(12):
+        m = generate_motion("none", s)
+        assert m.intent == "none" and m.n_frames == 120
+        kp = coco_keypoints_3d(m)
+        assert abs(kp[:, 15:17, 2].min() - 0.08) < 0.04  # ankles just above the floor
+        travel.append(np.linalg.norm(kp[-1, 11:13].mean(0)[:2] - kp[0, 11:13].mean(0)[:2]))
+    travel = np.array(travel)
+    # some walk (metres in 4 s), most stay put (idling, looking around, shrugging...)
+    assert (travel > 1.5).sum() >= 2 and (travel < 0.1).sum() >= 6
+
+
+def test_variety_is_its_own_stream_and_plain_motions_stay_as_they_were():
+    plain = generate_motion("come to me", 0)
+    # the value of the plain motion before variety existed (commit 60f637f)
+    assert float(np.abs(plain.body_pose).sum()) == pytest.approx(787.1437993304916, rel=1e-9)
+    v = generate_motion("come to me", 0, variety=True)
+    assert v.intent == "come to me" and v.name.endswith("v") and not np.allclose(v.body_pose, plain.body_pose)
+    assert np.allclose(generate_motion("dancing", 4, variety=True).body_pose,
+                       generate_motion("dancing", 4, variety=True).body_pose)

@@ -480,31 +480,38 @@ def _none(P: _Pose, v: _Var, rng) -> None:
 # extra dance styles with real steps (variety=True): salsa-like basic steps with a partner
 # hold, side steps with free arms, spins
 def _dancing_steps(P: _Pose, v: _Var, rng) -> None:
-    beat = rng.uniform(1.6, 2.6) * v.tempo / 2  # steps per second / 2 = leg cycles per s
+    """Partner / club dancing: real steps (feet lifted), weight changes, hip motion, and
+    the turning of partner dances (a slow continuous rotation and / or spins)."""
+    beat = rng.uniform(1.6, 2.8) * v.tempo / 2  # leg cycles per second (two steps each)
     ph = 2 * np.pi * (beat * P.t + v.phase)
-    kind = rng.choice(["basic", "side", "spin"], p=[0.45, 0.3, 0.25])
+    kind = rng.choice(["basic", "side", "free"], p=[0.45, 0.3, 0.25])
+    knee = np.radians(rng.uniform(35, 70))
     if kind == "side":
-        _legs(P, ph, np.radians(6), np.radians(35), abduct=np.radians(rng.uniform(8, 16)))
-        P.root_offset[:, 0] += 0.15 * v.amp * np.sin(ph)
+        _legs(P, ph, np.radians(8), knee, abduct=np.radians(rng.uniform(8, 18)))
+        P.root_offset[:, 0] += 0.2 * v.amp * np.sin(ph)
     else:
-        _legs(P, ph, np.radians(rng.uniform(12, 22)), np.radians(rng.uniform(25, 45)))
-        P.root_offset[:, 2] += 0.12 * v.amp * np.sin(ph)
-    hold = rng.random() < 0.55
+        _legs(P, ph, np.radians(rng.uniform(15, 30)), knee)
+        P.root_offset[:, 2] += 0.15 * v.amp * np.sin(ph)
+    hold = rng.random() < 0.5
     if hold:  # partner frame: one hand up holding the partner's, the other at their back
-        P.arm("L", _lerp([0.25, 0.00, 0.30], [0.22, 0.12, 0.28], 0.5 + 0.5 * np.sin(ph)), pole=(0.6, -0.8, -0.2))
+        P.arm("L", _lerp([0.25, 0.00, 0.30], [0.22, 0.15, 0.28], 0.5 + 0.5 * np.sin(ph)), pole=(0.6, -0.8, -0.2))
         P.arm("R", _lerp([-0.05, -0.10, 0.32], [0.0, -0.05, 0.35], 0.5 + 0.5 * np.sin(ph)), pole=(0.7, -0.5, -0.3))
     else:
+        lo, hi = [0.28, -0.30, 0.18], [0.30, rng.uniform(0.0, 0.45) * v.amp, 0.25]
         for side, off in (("R", 0.0), ("L", np.pi * rng.uniform(0.5, 1.0))):
-            s = 0.5 + 0.5 * np.sin(ph + off)
-            P.arm(side, _lerp([0.28, -0.25, 0.20], [0.30, 0.25 * v.amp, 0.25], s), pole=(0.8, -0.5, -0.2))
-    P.rot("pelvis", _ry(np.radians(12) * v.amp * np.sin(ph)) @ _rz(np.radians(6) * np.sin(2 * ph)))
-    P.spine(twist=-np.radians(12) * np.sin(ph), lateral=np.radians(6) * np.sin(ph + 0.6))
-    P.head(nod=np.radians(5) * np.cos(2 * ph), shake=np.radians(10) * np.sin(ph))
-    if kind == "spin":  # a turn or two somewhere in the clip
-        t0 = rng.uniform(0.3, max(P.t[-1] - 1.2, 0.4))
-        turns = rng.choice([1.0, 1.0, 2.0]) * (1 if rng.random() < 0.5 else -1)
-        yaw = 2 * np.pi * turns * _smoothstep((P.t - t0) / rng.uniform(0.8, 1.4))
-        P.L[:, 0] = _ry(yaw) @ P.L[:, 0]
+            P.arm(side, _lerp(lo, hi, 0.5 + 0.5 * np.sin(ph + off)), pole=(0.8, -0.5, -0.2))
+    P.rot("pelvis", _ry(np.radians(14) * v.amp * np.sin(ph)) @ _rz(np.radians(7) * np.sin(2 * ph)))
+    P.spine(twist=-np.radians(14) * np.sin(ph), lateral=np.radians(7) * np.sin(ph + 0.6))
+    P.head(nod=np.radians(5) * np.cos(2 * ph), shake=np.radians(12) * np.sin(ph))
+    # turning: a slow rotation, spins, or both
+    yaw = np.zeros(P.T)
+    if rng.random() < 0.6:
+        yaw += rng.uniform(0.5, 2.0) * (1 if rng.random() < 0.5 else -1) * P.t
+    for _ in range(int(rng.integers(0, 4))):
+        t0 = rng.uniform(-0.5, max(P.t[-1], 0.5))
+        turns = rng.choice([0.5, 1.0, 1.0, 2.0]) * (1 if rng.random() < 0.5 else -1)
+        yaw += 2 * np.pi * turns * _smoothstep((P.t - t0) / rng.uniform(0.6, 1.2))
+    P.L[:, 0] = _ry(yaw) @ P.L[:, 0]
 
 
 def _variety(P: _Pose, v: _Var, intent: str, rng) -> None:
@@ -581,7 +588,7 @@ def generate_motion(intent: str, seed: int, *, n_frames: int = 120, fps: float =
         f_w = rng_v.uniform(0.1, 0.4)
         t_gen = t + rng_v.uniform(0.0, 0.6) / (2 * np.pi * f_w) * np.sin(2 * np.pi * f_w * t + rng_v.uniform(0, 6.3))
     P = _Pose(t_gen, skel)
-    if variety and intent == "dancing" and rng_v.random() < 0.6:
+    if variety and intent == "dancing" and rng_v.random() < 0.65:
         _dancing_steps(P, var, rng_v)
     else:
         _GENERATORS[intent](P, var, rng)

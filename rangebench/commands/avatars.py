@@ -14,7 +14,7 @@ sub = typer.Typer(help="Characters: the ten intent motions, body previews, perso
 
 @sub.command("motions")
 def motions_cmd(
-    list_: bool = typer.Option(False, "--list", help="List the ten intent names."),
+    list_: bool = typer.Option(False, "--list", help="List the ten intent names (and none)."),
     intent: str = typer.Option(None, "--intent", help='Intent to generate, e.g. "come to me".'),
     n: int = typer.Option(5, "--n", min=1, help="Number of motions to write."),
     seed: int = typer.Option(0, "--seed", help="Seed of the first motion (the k-th uses seed + k)."),
@@ -23,16 +23,19 @@ def motions_cmd(
     out: Path = typer.Option(None, "--out", help="Folder for the .npz files."),
     as_json: bool = JSON_OPTION,
 ):
-    """List the intents, or write N seeded procedural SMPL-X motions of one intent."""
+    """List the intents, or write N seeded procedural SMPL-X motions of one intent (or of
+    "none": walking, standing, looking around, shrugging, stretching...)."""
     from rangebench.bodies.motions import INTENTS, generate_motion, save_motion
+    from rangebench.types import CLASSES, NONE_INTENT
 
     if list_:
-        emit({"intents": list(INTENTS)}, as_json, lambda r: [out_console.print(i) for i in r["intents"]])
+        emit({"intents": list(INTENTS), "none": NONE_INTENT}, as_json,
+             lambda r: [out_console.print(i) for i in r["intents"] + [f"{r['none']} (not signalling)"]])
         return
     if intent is None or out is None:
         raise RangebenchError("avatars motions: give --list, or --intent NAME and --out DIR")
-    if intent not in INTENTS:
-        raise RangebenchError(f"--intent: unknown intent {intent!r}; expected one of: {', '.join(INTENTS)}")
+    if intent not in CLASSES:
+        raise RangebenchError(f"--intent: unknown intent {intent!r}; expected one of: {', '.join(CLASSES)}")
     files = []
     for k in range(n):
         m = generate_motion(intent, seed + k, n_frames=n_frames, fps=fps)

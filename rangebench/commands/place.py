@@ -50,6 +50,8 @@ def register(app: typer.Typer) -> None:
         workers: int = WORKERS_OPTION, ray: Optional[str] = RAY_OPTION,
         motions: Optional[Path] = typer.Option(None, "--motions", help="Folder of motion files (.npz, .bvh) for the "
                                                "avatars; intents from its intents.json or the file names."),
+        with_none: bool = typer.Option(False, "--with-none", help="Also deal 'none' (walking, idling, looking "
+                                       "around...: not signalling) to avatars, as an eleventh intent."),
         as_json: bool = JSON_OPTION,
     ):
         """Place avatars and cutouts on a scene's footage (Park protocol; Resort for --scene resort)
@@ -60,7 +62,7 @@ def register(app: typer.Typer) -> None:
         cfg = PlaceConfig(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
                           cutout_source=cutout_source, body=body, size=parse_size(size) if size else None, sequence_length=sequence_length,
                           resort_intents=intents, resort_seconds=seconds,
-                          motions=str(motions.resolve()) if motions else None)
+                          motions=str(motions.resolve()) if motions else None, with_none=with_none)
         from rangebench.runio import disk_full_is_one_line, runs_root
 
         with disk_full_is_one_line(out or runs_root()):

@@ -145,6 +145,7 @@ class DataConfig:
     keypoints: str = "fk"  # 3-D keypoint definition when no source is given: fk | anny | mixed
     variety: bool = False  # the motion library's variety=True motions (walking, one-handed, dance steps...)
     definition_jitter: bool = False  # per-view hip/shoulder width and hip/face height changes
+    none_view_factor: int = 1  # views of each "none" motion = this x views_per_motion (a more varied class)
     max_drift_mps: float = 2.0
     fps: float = 30.0
     sizes_px: tuple[tuple[int, int], ...] = ((3840, 2160), (1920, 1080))
@@ -326,7 +327,8 @@ def make_windows(split: str, seed: int, cfg: DataConfig | None = None, *, source
             if kp.ndim != 3 or kp.shape[1:] != (17, 3) or kp.shape[0] < W + Hz:
                 raise ValueError(f"keypoint source gave {kp.shape} for {intent!r}, need (>= {W + Hz}, 17, 3)")
             mirrored = kp[:, MIRROR] * np.array([-1.0, 1.0, 1.0])
-            for _ in range(cfg.views_per_motion):
+            n_views = cfg.views_per_motion * (cfg.none_view_factor if intent == "none" else 1)
+            for _ in range(n_views):
                 start = int(rng.integers(0, kp.shape[0] - (W + Hz) + 1))
                 # half the views see the mirror-image performance (the other hand):
                 # the same intent, twice the variety for free

@@ -364,7 +364,8 @@ def none_rates(pred, label, classes) -> dict:
 def train_recipe(model: str = "cnn_lstm", *, epochs: int = 12, seed: int = 0, n_motions_per_class: int = 60,
                  views_per_motion: int = 6, lr: float = 2e-3, batch_size: int = 32, hparams: dict | None = None,
                  keypoints: str = "mixed", source=None, classes: tuple[str, ...] | None = None,
-                 variety: bool = False, definition_jitter: bool = False, on_data=None, on_epoch=None):
+                 variety: bool = False, definition_jitter: bool = False, none_view_factor: int = 1,
+                 on_data=None, on_epoch=None):
     """Build the training set (train-split motion seeds of ``seed``) and train one model.
 
     ``classes`` default: the ten intents. Returns (model, info) with ``info`` = the
@@ -376,7 +377,8 @@ def train_recipe(model: str = "cnn_lstm", *, epochs: int = 12, seed: int = 0, n_
 
     t0 = time.perf_counter()
     cfg = DataConfig(n_motions_per_class=n_motions_per_class, views_per_motion=views_per_motion, keypoints=keypoints,
-                     classes=tuple(classes or INTENTS), variety=variety, definition_jitter=definition_jitter)
+                     classes=tuple(classes or INTENTS), variety=variety, definition_jitter=definition_jitter,
+                     none_view_factor=none_view_factor)
     ws = make_windows("train", seed, cfg, source=source, on_progress=on_data)
     t_data = time.perf_counter() - t0
     tcfg = TrainConfig(model=model, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)

@@ -67,6 +67,8 @@ class PlaceConfig:
     preset: str = "veryfast"
     # a folder of motion files (.npz / .bvh) for the avatars instead of the procedural library
     motions: str | None = None
+    # deal "none" (not signalling: walking, idling, ...) to avatars as an eleventh intent
+    with_none: bool = False
 
     def __post_init__(self):
         if self.characters < 1:
@@ -92,8 +94,9 @@ class PlaceConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["size"] = list(self.size) if self.size else None
-        if d["motions"] is None:
-            del d["motions"]  # runs without a motion folder keep their fingerprint
+        for k, off in (("motions", None), ("with_none", False)):
+            if d[k] == off:
+                del d[k]  # runs without these options keep their fingerprint
         return d
 
     def fingerprint(self) -> str:

@@ -8,7 +8,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from rangebench.types import INTENTS, Motion
+from rangebench.types import INTENTS, NONE_INTENT, Motion
 
 
 @lru_cache(maxsize=4)
@@ -19,8 +19,11 @@ def _library(folder: str, fps: float):
 
 
 def placement_intents(cfg) -> tuple[str, ...]:
-    """The intents avatars are dealt: the ten, or those the motion folder holds."""
-    return _library(cfg.motions, 30.0).intents if cfg.motions else INTENTS
+    """The intents avatars are dealt: the ten (and ``none`` with ``with_none``), or those
+    the motion folder holds."""
+    if cfg.motions:
+        return _library(cfg.motions, 30.0).intents
+    return INTENTS + ((NONE_INTENT,) if cfg.with_none else ())
 
 
 def avatar_motion(cfg, intent: str, character_id: int, n_frames: int, fps: float) -> Motion:
