@@ -10,7 +10,7 @@ wider ``variety=True`` motions (timing, amplitude, walking or stepping while sig
 one-handed versions, dance steps and spins), eleven classes (the ten intents and
 ``none``: walking, standing, looking around, shrugging, stretching, a phone...),
 ``--n-motions`` per class from the train split, ``--views`` random drone views each (half
-mirrored; twice as many for the more varied ``none``), corruption levels mixed (0 / 0.5 / 1 / 1.5), keypoints from both definitions
+mirrored; ``--none-view-factor`` times as many for the more varied ``none``), corruption levels mixed (0 / 0.5 / 1 / 1.5), keypoints from both definitions
 (FK and the anny body's regressor, ``keypoints="mixed"``) plus per-view keypoint-definition
 jitter (hip / shoulder width, hip and face height); windows with too little data are
 dropped as the evaluator drops them. Model: dual-task (1.0 x keypoint L2 + 0.3 x

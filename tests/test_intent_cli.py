@@ -6,7 +6,7 @@ import json
 
 from conftest import run_cli
 
-from rangebench.types import INTENTS
+from rangebench.types import CLASSES
 
 
 def test_shipped_checkpoint_loads_with_metadata_and_beats_a_floor():
@@ -16,15 +16,19 @@ def test_shipped_checkpoint_loads_with_metadata_and_beats_a_floor():
 
     assert DEFAULT_CHECKPOINT.stat().st_size < 5e6  # a small file
     clf = load_classifier()
-    assert clf.classes == INTENTS and clf.window == 60 and clf.horizon == 30 and clf.model_name == "cnn_lstm"
+    assert clf.classes == CLASSES and clf.window == 60 and clf.horizon == 30 and clf.model_name == "cnn_lstm"
+    # eleven classes with 'none', an abstain rule chosen on validation data, said where it comes from
+    assert clf.classes[-1] == "none" and 0.0 <= clf.meta["abstain"]["p_min"] <= 1.0
+    assert "validation" in clf.meta["abstain"]["chosen_on"]
+    assert clf.describe()["includes_none"] and "no real motion" in clf.describe()["trained_on"]
     assert clf.meta["normalization"]["version"] == 1
     assert clf.meta["training"]["seed"] == 0 and clf.meta["versions"]["rangebench"]
     # fixed-seed held-out set (test-split motions, never seen in training), clean views
     # both keypoint definitions (FK and the anny body's regressor)
     r = evaluate_classifier(clf, seed=7, n_motions_per_class=4, views_per_motion=3, levels={"clean": 0.0})
-    assert r["n_windows"] == 120 and r["keypoints"] == "mixed"
-    assert r["accuracy"] >= 0.7, r["accuracy"]  # chance is 0.1
-    assert r["macro_f1"] >= 0.65, r["macro_f1"]
+    assert r["n_windows"] == 132 and r["keypoints"] == "mixed" and r["variety"] is True
+    assert r["accuracy"] >= 0.6, r["accuracy"]  # chance is 1/11 (measured 0.70)
+    assert r["macro_f1"] >= 0.6, r["macro_f1"]
 
 
 def test_intent_eval_cli_json_and_pngs(tmp_path):
@@ -33,10 +37,14 @@ def test_intent_eval_cli_json_and_pngs(tmp_path):
                 "--out", out, "--json")
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout)
-    assert r["model"] == "cnn_lstm" and r["seed"] == 3 and r["n_windows"] == 20 and r["keypoints"] == "fk"
+    assert r["model"] == "cnn_lstm" and r["seed"] == 3 and r["n_windows"] == 22 and r["keypoints"] == "fk"
     assert set(r["by_level"]) == {"clean", "mild", "detector", "heavy"}
-    assert set(r["per_class_recall"]) == set(INTENTS)
-    assert sum(map(sum, r["confusion"])) == 20
+    assert set(r["per_class_recall"]) == set(CLASSES)
+    assert sum(map(sum, r["confusion"])) == 22
+    assert "classes, incl. 'none'" in r["classifier"]["caption"] and set(r["none_rates"]) == set(r["by_level"])
+    pts = r["risk_coverage"]["by_probability"]["points"]
+    assert pts[-1]["coverage"] == 1.0 and pts[-1]["accuracy"] == pytest.approx(r["by_level"]["detector"]["accuracy"])
+    assert 0.0 <= r["abstain"]["clean"]["coverage"] <= 1.0
     assert len(r["rollout"]["running_accuracy"]) == 10
     assert 0.0 <= r["rollout"]["selective"]["0.8"]["coverage"] <= 1.0
     png = out / "confusion_clean.png"

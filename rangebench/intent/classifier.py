@@ -72,7 +72,9 @@ class IntentClassifier:
             d = tr.get("data") or {}
             trained_on = (f"procedural motion library only (rangebench.bodies.motions), "
                           f"{len(d.get('classes') or self.classes)} classes; no real motion")
-        return {"name": self.model_name, "kind": self.kind, "path": self.path, "classes": list(self.classes),
+        shipped = self.path is not None and Path(self.path).resolve() == DEFAULT_CHECKPOINT.resolve()
+        path = "rangebench/data/intent/cnn_lstm.pt (shipped)" if shipped else self.path
+        return {"name": self.model_name, "kind": self.kind, "path": path, "classes": list(self.classes),
                 "includes_none": "none" in self.classes, "forecast": True,
                 "trained_on": trained_on or "not recorded", "abstain": self.meta.get("abstain"),
                 "held_out_accuracy": (tr.get("held_out") or {}).get("accuracy")}
