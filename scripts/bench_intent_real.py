@@ -14,7 +14,6 @@ and c10 for right vs wrong windows (means with counts).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 

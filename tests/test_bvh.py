@@ -15,7 +15,7 @@ from rangebench.bodies.bvh import bvh_positions, import_bvh, map_joints, read_bv
 from rangebench.bodies.keypoints import coco_keypoints_3d
 from rangebench.bodies.library import fit_frames, intent_from_name, load_library
 from rangebench.bodies.motions import generate_motion, ground_motion
-from rangebench.bodies.skeleton import J, JOINT_NAMES, PARENTS, forward_kinematics, rotvec_to_matrix, skeleton
+from rangebench.bodies.skeleton import JOINT_NAMES, PARENTS, J, forward_kinematics, rotvec_to_matrix, skeleton
 from rangebench.errors import RangebenchError
 from rangebench.types import Motion
 

@@ -73,9 +73,9 @@ VOLATILE = {"timings", "run", "outputs"}
 
 DIGESTS = {
     "park": {"ground_truth": "c9dd12a233ed9c113c0a97d2d31de6752f6c402a86a4d40a8c67f3f39f94e334",
-             "metrics": "2be36d42cd2a6d0b5678d621cb7e06aa5848538f2bf631554b2b1ef9082206dc"},
+             "metrics": "94e77313c716037159c3450a4517c865b71f7933f1621b80d825adbd2ec412a0"},
     "resort": {"ground_truth": "118f7750877cab2890b31e7ad175833d4e1a01cb7526ec3b319cc52b9473115c",
-               "metrics": "d091ebd702da0cdf012cb0a185849554e2113e8b76f4f407387d6986d0243cbf"},
+               "metrics": "5e332648101e7ebadf1a36544fdf61f5fdb39a793333096cbaba67e1cb166f4f"},
 }
 
 

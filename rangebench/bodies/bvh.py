@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rangebench.bodies.skeleton import J, PARENTS, forward_kinematics, matrix_to_rotvec, skeleton, sole_heights
+from rangebench.bodies.skeleton import PARENTS, J, forward_kinematics, matrix_to_rotvec, skeleton, sole_heights
 from rangebench.errors import RangebenchError, file_error
 from rangebench.types import Motion
 
@@ -103,77 +103,89 @@ def _open_text(path: Path) -> str:
     return raw.decode("utf-8", errors="replace")
 
 
-def read_bvh(path: str | Path) -> BvhClip:
-    """Parse a BVH file (plain or gzip). Bad file -> ``RangebenchError`` naming it and the line."""
-    path = Path(path)
-    if not path.is_file():
-        raise file_error(path, "BVH file not found")
-    try:
-        text = _open_text(path)
-    except (OSError, EOFError, gzip.BadGzipFile) as e:
-        raise file_error(path, f"not readable ({e})") from None
-    lines = text.splitlines()
-    names, parents, offsets, channels = [], [], [], []
-    stack: list[int] = []
-    pending: int | None = None
-    i = 0
-    while i < len(lines):
-        tok = lines[i].split()
-        i += 1
-        if not tok:
-            continue
-        key = tok[0].upper()
-        if key == "HIERARCHY":
-            continue
-        if key in ("ROOT", "JOINT"):
-            if len(tok) < 2:
-                raise file_error(path, f"line {i}: {tok[0]} without a name")
-            names.append(" ".join(tok[1:]))
-            parents.append(stack[-1] if stack else -1)
-            offsets.append(np.zeros(3))
-            channels.append(())
-            pending = len(names) - 1
-        elif key == "END":
-            parent = stack[-1] if stack else -1
-            names.append(f"{names[parent]}_end" if parent >= 0 else "end")
-            parents.append(parent)
-            offsets.append(np.zeros(3))
-            channels.append(())
-            pending = len(names) - 1
-        elif key == "{":
-            if pending is None:
-                raise file_error(path, f"line {i}: '{{' without a joint")
-            stack.append(pending)
-            pending = None
-        elif key == "}":
-            if not stack:
-                raise file_error(path, f"line {i}: unbalanced '}}'")
-            stack.pop()
-        elif key == "OFFSET":
+class _Hierarchy:
+    """The HIERARCHY section being read: one method per keyword."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.names: list[str] = []
+        self.parents: list[int] = []
+        self.offsets: list[np.ndarray] = []
+        self.channels: list[tuple[str, ...]] = []
+        self.stack: list[int] = []
+        self.pending: int | None = None
+
+    def _add(self, name: str) -> None:
+        self.names.append(name)
+        self.parents.append(self.stack[-1] if self.stack else -1)
+        self.offsets.append(np.zeros(3))
+        self.channels.append(())
+        self.pending = len(self.names) - 1
+
+    def joint(self, tok, line):
+        if len(tok) < 2:
+            raise file_error(self.path, f"line {line}: {tok[0]} without a name")
+        self._add(" ".join(tok[1:]))
+
+    def end(self, tok, line):
+        parent = self.stack[-1] if self.stack else -1
+        self._add(f"{self.names[parent]}_end" if parent >= 0 else "end")
+
+    def open(self, tok, line):
+        if self.pending is None:
+            raise file_error(self.path, f"line {line}: '{{' without a joint")
+        self.stack.append(self.pending)
+        self.pending = None
+
+    def close(self, tok, line):
+        if not self.stack:
+            raise file_error(self.path, f"line {line}: unbalanced '}}'")
+        self.stack.pop()
+
+    def offset(self, tok, line):
+        try:
             if len(tok) != 4:
-                raise file_error(path, f"line {i}: OFFSET needs three numbers, got {' '.join(tok[1:])!r}")
-            try:
-                offsets[stack[-1]] = np.array([float(v) for v in tok[1:4]])
-            except (ValueError, IndexError):
-                raise file_error(path, f"line {i}: OFFSET needs three numbers, got {' '.join(tok[1:])!r}") from None
-        elif key == "CHANNELS":
-            try:
-                n = int(tok[1])
-            except (ValueError, IndexError):
-                raise file_error(path, f"line {i}: CHANNELS needs a count") from None
-            ch = tuple(tok[2:2 + n])
-            if len(ch) != n or any(c[1:].lower() not in ("position", "rotation") or c[0].upper() not in "XYZ"
-                                   for c in ch):
-                raise file_error(path, f"line {i}: bad CHANNELS {' '.join(tok[1:])!r}")
-            channels[stack[-1]] = ch
-        elif key == "MOTION":
-            break
+                raise ValueError
+            self.offsets[self.stack[-1]] = np.array([float(v) for v in tok[1:4]])
+        except (ValueError, IndexError):
+            raise file_error(self.path, f"line {line}: OFFSET needs three numbers, got {' '.join(tok[1:])!r}") from None
+
+    def chans(self, tok, line):
+        try:
+            n = int(tok[1])
+        except (ValueError, IndexError):
+            raise file_error(self.path, f"line {line}: CHANNELS needs a count") from None
+        ch = tuple(tok[2:2 + n])
+        ok = len(ch) == n and all(c[1:].lower() in ("position", "rotation") and c[0].upper() in "XYZ" for c in ch)
+        if not ok or not self.stack:
+            raise file_error(self.path, f"line {line}: bad CHANNELS {' '.join(tok[1:])!r}")
+        self.channels[self.stack[-1]] = ch
+
+    def read(self, lines: list[str]) -> int:
+        """Parse up to MOTION; returns the index of the line after it."""
+        handlers = {"ROOT": self.joint, "JOINT": self.joint, "END": self.end, "{": self.open, "}": self.close,
+                    "OFFSET": self.offset, "CHANNELS": self.chans, "HIERARCHY": lambda tok, line: None}
+        for i, ln in enumerate(lines):
+            tok = ln.split()
+            if not tok:
+                continue
+            key = tok[0].upper()
+            if key == "MOTION":
+                break
+            if key not in handlers:
+                raise file_error(self.path, f"line {i + 1}: unexpected {tok[0]!r} in HIERARCHY")
+            handlers[key](tok, i + 1)
         else:
-            raise file_error(path, f"line {i}: unexpected {tok[0]!r} in HIERARCHY")
-    if not names:
-        raise file_error(path, "no HIERARCHY (not a BVH file)")
-    if stack:
-        raise file_error(path, "HIERARCHY ends inside a joint (missing '}')")
+            i = len(lines)
+        if not self.names:
+            raise file_error(self.path, "no HIERARCHY (not a BVH file)")
+        if self.stack:
+            raise file_error(self.path, "HIERARCHY ends inside a joint (missing '}')")
+        return i + 1
+
+
+def _read_motion(lines: list[str], i: int, n_ch: int, path: Path) -> tuple[np.ndarray, float]:
+    """The MOTION section from line index ``i``: (frames (T, n_ch), frame time s)."""
     meta = {}
     while i < len(lines) and len(meta) < 2:
         m = re.match(r"\s*(Frames|Frame Time)\s*:\s*(\S+)", lines[i], re.I)
@@ -186,7 +198,6 @@ def read_bvh(path: str | Path) -> BvhClip:
         raise file_error(path, "MOTION needs 'Frames:' and 'Frame Time:'") from None
     if n_frames < 1 or not frame_time > 0:
         raise file_error(path, f"Frames must be >= 1 and Frame Time > 0, got {n_frames}, {frame_time}")
-    n_ch = sum(len(c) for c in channels)
     try:
         data = np.array([[float(v) for v in ln.split()] for ln in lines[i:i + n_frames] if ln.strip()], float)
     except ValueError:
@@ -197,7 +208,23 @@ def read_bvh(path: str | Path) -> BvhClip:
                                f"{f' x {got[1]}' if len(got) > 1 else ''}")
     if not np.isfinite(data).all():
         raise file_error(path, "MOTION: non-finite values")
-    return BvhClip(tuple(names), tuple(parents), np.asarray(offsets), tuple(channels), data, frame_time, str(path))
+    return data, frame_time
+
+
+def read_bvh(path: str | Path) -> BvhClip:
+    """Parse a BVH file (plain or gzip). Bad file -> ``RangebenchError`` naming it and the line."""
+    path = Path(path)
+    if not path.is_file():
+        raise file_error(path, "BVH file not found")
+    try:
+        lines = _open_text(path).splitlines()
+    except (OSError, EOFError, gzip.BadGzipFile) as e:
+        raise file_error(path, f"not readable ({e})") from None
+    h = _Hierarchy(path)
+    i = h.read(lines)
+    data, frame_time = _read_motion(lines, i, sum(len(c) for c in h.channels), path)
+    return BvhClip(tuple(h.names), tuple(h.parents), np.asarray(h.offsets), tuple(h.channels), data, frame_time,
+                   str(path))
 
 
 def _axis_rot(axis: str, deg: np.ndarray) -> np.ndarray:

@@ -85,7 +85,7 @@ def load_library(folder: str | Path, fps: float = 30.0) -> MotionLibrary:
     side = _sidecar(folder)
     files = sorted(p for p in folder.iterdir() if p.is_file() and p.name.lower().endswith(_SUFFIXES))
     if not files:
-        raise file_error(folder, f"no motion files (*.npz, *.bvh, *.bvh.gz)")
+        raise file_error(folder, "no motion files (*.npz, *.bvh, *.bvh.gz)")
     by: dict[str, list[tuple[str, Motion]]] = {}
     for p in files:
         label = side.get(p.name) or side.get(_stem(p))

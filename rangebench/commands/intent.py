@@ -145,50 +145,53 @@ def eval_cmd(
     write_json_atomic(out / "report.json", report)
     report["report_json"] = str(out / "report.json")
 
-    def text(r):
-        out_console.print(f"{r['classifier']['caption']}")
-        out_console.print(f"{r['checkpoint']}: held-out synthetic windows (test-split procedural motions"
-                          f"{', variety' if r.get('variety') else ''}), seed {r['seed']}, {r['n_windows']} windows, "
-                          f"{r['keypoints']} keypoints")
-        fmt = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
-        cols = ["level", "windows", "accuracy", "macro-F1", "c10 mean"]
-        nr, ab = r.get("none_rates") or {}, r.get("abstain") or {}
+    emit(report, as_json, _print_eval)
+
+
+def _print_eval(r: dict) -> None:
+    """The tables shown without --json."""
+    out_console.print(f"{r['classifier']['caption']}")
+    out_console.print(f"{r['checkpoint']}: held-out synthetic windows (test-split procedural motions"
+                      f"{', variety' if r.get('variety') else ''}), seed {r['seed']}, {r['n_windows']} windows, "
+                      f"{r['keypoints']} keypoints")
+    fmt = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
+    cols = ["level", "windows", "accuracy", "macro-F1", "c10 mean"]
+    nr, ab = r.get("none_rates") or {}, r.get("abstain") or {}
+    if nr:
+        cols += ["none recall", "signalling -> none"]
+    if ab:
+        cols += ["answered", "acc answered"]
+    t = Table(*cols)
+    for lv, m in r["by_level"].items():
+        row = [lv, str(m["n"]), fmt(m["accuracy"]), fmt(m["macro_f1"]), fmt(m["c10_mean"], 2)]
         if nr:
-            cols += ["none recall", "signalling -> none"]
+            row += [fmt(nr[lv]["none_recall"]), fmt(nr[lv]["signalling_called_none"])]
         if ab:
-            cols += ["answered", "acc answered"]
-        t = Table(*cols)
-        for lv, m in r["by_level"].items():
-            row = [lv, str(m["n"]), fmt(m["accuracy"]), fmt(m["macro_f1"]), fmt(m["c10_mean"], 2)]
-            if nr:
-                row += [fmt(nr[lv]["none_recall"]), fmt(nr[lv]["signalling_called_none"])]
-            if ab:
-                row += [fmt(ab[lv]["coverage"], 2), fmt(ab[lv]["accuracy_answered"])]
-            t.add_row(*row)
-        out_console.print(t)
-        if ab:
-            rule = ab["rule"]
-            out_console.print(f"abstain rule: top probability < {rule['p_min']:.2f} or c10 < {rule['c10_min']:.1f} "
-                              f"(chosen on {rule.get('chosen_on', 'validation data')})")
-        rc = r["risk_coverage"]
-        t = Table("coverage", "acc (by probability)", "acc (by c10)", title=f"risk-coverage, {rc['level']} level")
-        byc = (rc["by_c10"] or {}).get("points") or [None] * len(rc["by_probability"]["points"])
-        for p, q in zip(rc["by_probability"]["points"], byc):
-            t.add_row(f"{p['coverage']:.2f}", fmt(p["accuracy"]),
-                      "-" if q is None else f"{q['accuracy']:.3f} (cov {q['coverage']:.2f})")
-        out_console.print(t)
-        t = Table("person height px", "windows", "accuracy (detector level)")
-        for row in r["by_height_px"]:
-            lo, hi = row["height_px"]
-            t.add_row(f"{lo}-{hi if hi is not None else ''}", str(row["n"]),
-                      "-" if row["accuracy"] is None else f"{row['accuracy']:.3f}")
-        out_console.print(t)
-        sel = (r["rollout"]["selective"] or {}).get("0.8")
-        if sel:
-            acc = "-" if sel["accuracy"] is None else f"{sel['accuracy']:.3f}"
-            out_console.print(f"c10 >= 0.8: accuracy {acc} at coverage {sel['coverage']:.2f} (detector level)")
-        out_console.print(f"confusion matrix: {r['confusion_png']}; report: {r['report_json']}")
-    emit(report, as_json, text)
+            row += [fmt(ab[lv]["coverage"], 2), fmt(ab[lv]["accuracy_answered"])]
+        t.add_row(*row)
+    out_console.print(t)
+    if ab:
+        rule = ab["rule"]
+        out_console.print(f"abstain rule: top probability < {rule['p_min']:.2f} or c10 < {rule['c10_min']:.1f} "
+                          f"(chosen on {rule.get('chosen_on', 'validation data')})")
+    rc = r["risk_coverage"]
+    t = Table("coverage", "acc (by probability)", "acc (by c10)", title=f"risk-coverage, {rc['level']} level")
+    byc = (rc["by_c10"] or {}).get("points") or [None] * len(rc["by_probability"]["points"])
+    for p, q in zip(rc["by_probability"]["points"], byc):
+        t.add_row(f"{p['coverage']:.2f}", fmt(p["accuracy"]),
+                  "-" if q is None else f"{q['accuracy']:.3f} (cov {q['coverage']:.2f})")
+    out_console.print(t)
+    t = Table("person height px", "windows", "accuracy (detector level)")
+    for row in r["by_height_px"]:
+        lo, hi = row["height_px"]
+        t.add_row(f"{lo}-{hi if hi is not None else ''}", str(row["n"]),
+                  "-" if row["accuracy"] is None else f"{row['accuracy']:.3f}")
+    out_console.print(t)
+    sel = (r["rollout"]["selective"] or {}).get("0.8")
+    if sel:
+        acc = "-" if sel["accuracy"] is None else f"{sel['accuracy']:.3f}"
+        out_console.print(f"c10 >= 0.8: accuracy {acc} at coverage {sel['coverage']:.2f} (detector level)")
+    out_console.print(f"confusion matrix: {r['confusion_png']}; report: {r['report_json']}")
 
 
 def register(app: typer.Typer) -> None:

@@ -220,13 +220,10 @@ def load_classifier(path: str | Path | None = None):
     from rangebench.intent import external
     from rangebench.intent.models import build_model
 
-    if isinstance(path, str) and external.ENTRY_POINT.match(path) and not Path(path).exists():
-        return external.load_entry_point(path)
+    foreign = external.load_foreign(path)
+    if foreign is not None:
+        return foreign
     p = Path(path) if path is not None else DEFAULT_CHECKPOINT
-    if p.suffix.lower() == ".onnx" and p.is_file():
-        return external.load_onnx(p)
-    if p.is_file() and external.is_torchscript(p):
-        return external.load_torchscript(p)
     if not p.is_file():
         hint = " (the shipped checkpoint is missing: run scripts/train_intent.py)" if path is None else ""
         raise RangebenchError(f"{p}: intent checkpoint not found{hint}")

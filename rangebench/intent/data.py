@@ -283,15 +283,15 @@ def fixed_view_track(kp3d: np.ndarray, *, altitude_m: float, ground_range_m: flo
     point; the character faces the drone at its start unless ``yaw_char_rad`` is given.
     Returns xy (T, 17, 2) px, conf (T, 17) (0.95 in the image, 0 outside) and the
     standing person's image height (px) at the start."""
-    cam = geo.intrinsics(int(size_px[0]), int(size_px[1]), dfov_deg=dfov_deg)
+    cam = camera.intrinsics(int(size_px[0]), int(size_px[1]), dfov_deg=dfov_deg)
     start = kp3d[0, 11:13].mean(axis=0)
     anchor = np.array([0.0, float(ground_range_m), 0.0]) - [start[0], start[1], 0.0]
     pitch = -math.atan2(altitude_m - 0.9, ground_range_m)
-    pose = geo.camera_pose([0.0, 0.0, float(altitude_m)], pitch_rad=pitch, yaw_rad=0.0)
+    pose = camera.camera_pose([0.0, 0.0, float(altitude_m)], pitch_rad=pitch, yaw_rad=0.0)
     # facing the drone (south, -y) means turning the +y-facing character by pi
     yaw = math.pi if yaw_char_rad is None else float(yaw_char_rad)
     uv, vis = _project_view(kp3d, cam, pose, np.zeros(3), anchor, yaw, fps)
-    hpx = float(geo.person_height_px(cam, pose, np.array([[0.0, ground_range_m, 0.0]]))[0])
+    hpx = float(camera.person_height_px(cam, pose, np.array([[0.0, ground_range_m, 0.0]]))[0])
     return uv, np.where(vis, 0.95, 0.0), hpx
 
 

@@ -216,3 +216,18 @@ def is_torchscript(path: Path) -> bool:
         return False
     with zipfile.ZipFile(path) as z:
         return any("/code/" in n or n.startswith("code/") for n in z.namelist())
+
+
+def load_foreign(spec) -> ExternalClassifier | None:
+    """An entry point, ONNX or TorchScript model named by ``spec``; None for anything else
+    (a rangebench checkpoint, or the shipped default when ``spec`` is None)."""
+    if spec is None:
+        return None
+    if isinstance(spec, str) and ENTRY_POINT.match(spec) and not Path(spec).exists():
+        return load_entry_point(spec)
+    p = Path(spec)
+    if p.suffix.lower() == ".onnx" and p.is_file():
+        return load_onnx(p)
+    if p.is_file() and is_torchscript(p):
+        return load_torchscript(p)
+    return None
