@@ -101,19 +101,26 @@ def test_unit_failing_twice_names_unit_and_cause():
     assert isinstance(UnitFailed("x"), RangebenchError)
 
 
+def _freeze_and_kill(pid: int, delay_s: float) -> None:
+    """SIGSTOP ``pid`` at once (so its unit cannot finish however fast the machine), then SIGKILL
+    it ``delay_s`` later: the kill always lands mid-unit."""
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(delay_s)
+    os.kill(pid, signal.SIGKILL)
+
+
 def _kill_when_started(running_dir, key, delay_s=0.5, attempt=1, timeout_s=60):
-    """Kill (SIGKILL) the worker that runs ``key`` once it has been at it for ``delay_s``."""
+    """Kill the worker that runs ``key`` as soon as its running marker appears (see ``_freeze_and_kill``)."""
     out = {}
 
     def watch():
         marker = running_marker(running_dir, key, attempt)
         t0 = time.monotonic()
         while not marker.exists() and time.monotonic() - t0 < timeout_s:
-            time.sleep(0.05)
-        time.sleep(delay_s)
+            time.sleep(0.005)
         pid = int(marker.read_text().split()[0])
         out["pid"] = pid
-        os.kill(pid, signal.SIGKILL)
+        _freeze_and_kill(pid, delay_s)
 
     t = threading.Thread(target=watch, daemon=True)
     t.start()
@@ -294,12 +301,11 @@ def _kill_when_started_glob(sweep_dir, key, delay_s, timeout_s=90):
         while time.monotonic() - t0 < timeout_s:
             found = list(Path(sweep_dir).glob("*/running"))
             if found and running_marker(found[0], key).exists():
-                time.sleep(delay_s)
                 pid = int(running_marker(found[0], key).read_text().split()[0])
                 out["pid"] = pid
-                os.kill(pid, signal.SIGKILL)
+                _freeze_and_kill(pid, delay_s)
                 return
-            time.sleep(0.05)
+            time.sleep(0.005)
 
     t = threading.Thread(target=watch, daemon=True)
     t.start()
