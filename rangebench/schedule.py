@@ -26,6 +26,7 @@ from typing import Any, Callable, Sequence
 from rangebench.errors import RangebenchError, field_error
 
 THREADS_ENV = "RANGEBENCH_THREADS"
+WORKER_INDEX_ENV = "RANGEBENCH_WORKER_INDEX"
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
@@ -69,12 +70,16 @@ class Workers:
     """Where units run: ``processes`` local worker processes (1: serially in this
     process) or, with ``ray`` set, a Ray cluster (``"auto"`` starts a local one of
     ``processes`` CPUs, otherwise a cluster address such as ``"ray://head:10001"``).
-    ``threads`` per worker (None: the machine's cores divided among the workers)."""
+    ``threads`` per worker (None: the machine's cores divided among the workers).
+    ``gpus_per_unit``: 1 when each unit runs a model on a GPU: Ray then gives every task
+    one GPU of the cluster (``num_gpus=1``); local workers pick theirs with
+    ``device_for_worker``."""
 
     processes: int = 1
     ray: str | None = None
     threads: int | None = None
     retries: int = 1
+    gpus_per_unit: int = 0
 
     def __post_init__(self):
         if int(self.processes) < 1:
@@ -83,6 +88,8 @@ class Workers:
             raise field_error("ray", "expected 'auto' or a cluster address, got an empty string")
         if self.threads is not None and int(self.threads) < 1:
             raise RangebenchError(f"threads per worker must be >= 1, got {self.threads}")
+        if self.gpus_per_unit not in (0, 1):
+            raise field_error("gpus_per_unit", f"expected 0 or 1, got {self.gpus_per_unit}")
 
     @property
     def kind(self) -> str:
@@ -109,10 +116,12 @@ class Workers:
     def describe(self) -> dict:
         """For manifests: how the run was scheduled (on Ray the cluster decides how many
         tasks run at once: ``workers`` is its CPU count for ``auto``, else null)."""
+        gpu = {"gpus_per_unit": 1} if self.gpus_per_unit else {}
         if self.ray is None:
-            return {"kind": self.kind, "workers": int(self.processes), "threads_per_worker": self.threads_per_worker()}
+            return {"kind": self.kind, "workers": int(self.processes), "threads_per_worker": self.threads_per_worker(),
+                    **gpu}
         n = (int(self.processes) if self.processes > 1 else os.cpu_count()) if self.ray == "auto" else None
-        return {"kind": "ray", "workers": n, "threads_per_worker": int(self.threads or 1), "ray": self.ray}
+        return {"kind": "ray", "workers": n, "threads_per_worker": int(self.threads or 1), "ray": self.ray, **gpu}
 
 
 SERIAL = Workers()
@@ -122,6 +131,29 @@ def worker_threads() -> int | None:
     """Threads this worker may use (set by the scheduler in workers; None outside one)."""
     v = os.environ.get(THREADS_ENV)
     return int(v) if v else None
+
+
+def worker_index() -> int:
+    """This worker's slot among the local worker processes (0, 1, ...; a replacement for
+    a dead worker takes its slot); 0 in this process and in a Ray task, which sees only
+    the GPU Ray gave it (``CUDA_VISIBLE_DEVICES``)."""
+    return int(os.environ.get(WORKER_INDEX_ENV) or 0)
+
+
+def device_for_worker(device: str, index: int, n_gpus: int) -> str:
+    """The torch device of worker ``index`` on a machine with ``n_gpus`` visible GPUs:
+    ``cpu`` stays ``cpu``; ``cuda`` is one GPU per worker, round robin
+    (``cuda:<index mod n_gpus>``); ``cuda:N`` pins every worker to GPU N."""
+    if device == "cpu":
+        return "cpu"
+    if n_gpus < 1:
+        raise RangebenchError(f"--device {device}: no CUDA device visible to worker {index}")
+    if device == "cuda":
+        return f"cuda:{int(index) % int(n_gpus)}"
+    n = int(device.removeprefix("cuda:"))
+    if n >= n_gpus:
+        raise RangebenchError(f"--device {device}: worker {index} sees {n_gpus} CUDA device(s) (cuda:0-{n_gpus - 1})")
+    return device
 
 
 def _set_threads(n: int) -> None:
@@ -258,8 +290,9 @@ def _run_serial(book: _Book, running_dir: str | None) -> None:
 # ----------------------------------------------------------------------------- local processes
 
 
-def _process_main(conn, threads: int) -> None:
-    """A spawned worker: run attempts sent by the scheduler until told to stop (None)."""
+def _process_main(conn, threads: int, index: int) -> None:
+    """A spawned worker in slot ``index``: run attempts sent by the scheduler until told to stop (None)."""
+    os.environ[WORKER_INDEX_ENV] = str(index)
     _set_threads(threads)
     while True:
         try:
@@ -273,9 +306,10 @@ def _process_main(conn, threads: int) -> None:
 
 
 class _Proc:
-    def __init__(self, ctx, threads: int):
+    def __init__(self, ctx, threads: int, index: int):
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_process_main, args=(child, threads), daemon=True)
+        self.index = index
+        self.proc = ctx.Process(target=_process_main, args=(child, threads, index), daemon=True)
         self.proc.start()
         child.close()
         self.unit: int | None = None
@@ -300,7 +334,7 @@ def _run_processes(book: _Book, workers: Workers, running_dir: str | None) -> No
     ctx = mp.get_context("spawn")
     threads = workers.threads_per_worker()
     n = min(int(workers.processes), len(book.units))
-    pool = [_Proc(ctx, threads) for _ in range(n)]
+    pool = [_Proc(ctx, threads, k) for k in range(n)]
     try:
         while not book.done:
             for w in pool:
@@ -334,7 +368,7 @@ def _run_processes(book: _Book, workers: Workers, running_dir: str | None) -> No
                     w.proc.join(timeout=5)
                     cause = f"worker process {w.proc.pid} died (exit code {w.proc.exitcode})"
                     w.conn.close()
-                    pool[k] = _Proc(ctx, threads)
+                    pool[k] = _Proc(ctx, threads, w.index)
                     book.failed(i, cause)
     finally:
         for w in pool:
@@ -373,9 +407,25 @@ def _ray_init(workers: Workers):
     return ray, True
 
 
+def _ray_gpus(ray, workers: Workers) -> int:
+    """GPUs per task: 1 when the units want one (the cluster must have some), else 0."""
+    if not workers.gpus_per_unit:
+        return 0
+    if ray.cluster_resources().get("GPU", 0) < 1:
+        raise field_error("ray", f"{workers.ray}: --device cuda, but the Ray cluster has no GPUs "
+                                 "(ray.cluster_resources() lists none)")
+    return 1
+
+
 def _run_ray(book: _Book, workers: Workers, running_dir: str | None) -> None:
     ray, started = _ray_init(workers)
-    remote = ray.remote(num_cpus=1, max_retries=0)(_attempt)
+    try:
+        gpus = _ray_gpus(ray, workers)
+    except RangebenchError:
+        if started:
+            ray.shutdown()
+        raise
+    remote = ray.remote(num_cpus=1, num_gpus=gpus, max_retries=0)(_attempt)
     threads = workers.threads if workers.threads else 1
     inflight: dict = {}
     try:

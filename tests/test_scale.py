@@ -143,6 +143,98 @@ def test_bad_worker_options():
         Workers(ray=" ")
 
 
+# ----------------------------------------------------------------------------- GPUs per worker
+
+
+def test_device_for_worker_is_round_robin_or_pinned():
+    from rangebench.schedule import device_for_worker
+
+    assert [device_for_worker("cuda", k, 2) for k in range(5)] == ["cuda:0", "cuda:1", "cuda:0", "cuda:1", "cuda:0"]
+    assert [device_for_worker("cuda", k, 3) for k in (2, 3, 7)] == ["cuda:2", "cuda:0", "cuda:1"]
+    assert device_for_worker("cuda", 0, 1) == "cuda:0"  # a Ray task sees only its own GPU
+    assert [device_for_worker("cuda:1", k, 2) for k in range(3)] == ["cuda:1"] * 3
+    assert device_for_worker("cpu", 3, 0) == "cpu"
+    with pytest.raises(RangebenchError, match=r"^--device cuda: no CUDA device visible to worker 1$"):
+        device_for_worker("cuda", 1, 0)
+    with pytest.raises(RangebenchError, match=r"^--device cuda:2: worker 0 sees 2 CUDA device\(s\) \(cuda:0-1\)$"):
+        device_for_worker("cuda:2", 0, 2)
+
+
+def worker_slot(_):
+    from rangebench.schedule import worker_index
+
+    return worker_index()
+
+
+def test_local_workers_know_their_slot():
+    units = [Unit(f"u{k}", worker_slot, (k,)) for k in range(2)]
+    assert [r.value for r in run_units(units, Workers(processes=2))] == [0, 1]  # one unit to each idle worker
+    assert [r.value for r in run_units(units)] == [0, 0]
+
+
+def test_resolve_device():
+    from rangebench.detect.device import check_cuda_here, parse_device, resolve_device
+
+    assert parse_device(" CUDA:1 ") == "cuda:1" and resolve_device("cpu", "torch") == ("cpu", None)
+    used, note = resolve_device("cuda:0", "openvino")
+    assert used == "cpu" and note == ("--device cuda:0: the openvino backend runs on the CPU here; the detector "
+                                      "stays on the CPU (--backend torch runs it on the GPU)")
+    assert resolve_device("cuda", "torch", on_ray=True) == ("cuda", None)  # the cluster's GPUs, not this machine's
+    with pytest.raises(RangebenchError, match=r"^--device cuda:1 with --ray: Ray gives each task its own GPU"):
+        resolve_device("cuda:1", "torch", on_ray=True)
+    with pytest.raises(RangebenchError, match=r"^--device: expected cpu, cuda or cuda:N, got 'gpu0'$"):
+        parse_device("gpu0")
+    check_cuda_here("cuda:1", 2)
+    with pytest.raises(RangebenchError, match=r"^--device cuda:2: this machine has 2 CUDA device\(s\) \(cuda:0-1\)$"):
+        check_cuda_here("cuda:2", 2)
+    with pytest.raises(RangebenchError, match=r"^--device cuda: no CUDA device on this machine"):
+        check_cuda_here("cuda", 0)
+
+
+def _no_cuda() -> bool:
+    import torch
+
+    return not torch.cuda.is_available()
+
+
+@pytest.mark.skipif(not _no_cuda(), reason="this machine has a CUDA device: the no-GPU error does not apply")
+def test_eval_device_cuda_without_a_gpu_is_one_line_before_any_work(tmp_path):
+    from conftest import run_cli
+
+    run = tmp_path / "run"
+    run.mkdir()
+    for device in ("cuda:0", "cuda"):
+        r = run_cli("eval", "--run", run, "--backend", "torch", "--device", device, "--workers", "2", timeout=120)
+        assert r.returncode == 1
+        assert r.stderr.strip().splitlines() == [f"error: --device {device}: no CUDA device on this machine "
+                                                 "(torch.cuda.is_available() is False)"]
+    assert not list(run.iterdir())  # nothing started, nothing written
+    r = run_cli("eval", "--run", run, "--device", "cuda:0", timeout=120)  # OpenVINO: stays on the CPU, says so
+    assert "the openvino backend runs on the CPU here; the detector stays on the CPU" in r.stderr
+    assert "no CUDA device" not in r.stderr
+
+
+def test_a_worker_asked_for_a_gpu_without_one_fails_the_unit_with_one_line(monkeypatch):
+    from rangebench.detect import DetectorConfig
+    from rangebench.evaluate.shard import worker_detector_device
+
+    assert worker_detector_device(DetectorConfig()) == DetectorConfig()
+    if not _no_cuda():
+        pytest.skip("this machine has a CUDA device")
+    monkeypatch.setenv("RANGEBENCH_WORKER_INDEX", "1")
+    with pytest.raises(RangebenchError, match=r"^--device cuda: no CUDA device visible to worker 1$"):
+        worker_detector_device(DetectorConfig(backend="torch", device="cuda"))
+
+
+@needs_ray
+def test_ray_without_gpus_refuses_gpu_units_before_any_runs(tmp_path):
+    units = [Unit("u0", fail_first, (str(tmp_path), 1))]
+    with pytest.raises(RangebenchError, match=r"^ray: auto: --device cuda, but the Ray cluster has no GPUs"):
+        run_units(units, Workers(processes=1, ray="auto", gpus_per_unit=1))
+    assert not list(tmp_path.iterdir())  # the unit never ran
+    assert Workers(processes=2, gpus_per_unit=1).describe()["gpus_per_unit"] == 1
+
+
 # ----------------------------------------------------------------------------- scenes render
 
 

@@ -12,8 +12,31 @@ RAY_OPTION = typer.Option(None, "--ray", metavar="auto|ADDRESS",
                                "(needs the extra: pip install 'rangebench[ray]').")
 
 
-def workers_from_cli(workers: int, ray: str | None):
-    """A ``rangebench.schedule.Workers`` from the two options."""
+DEVICE_OPTION = typer.Option("cpu", "--device", metavar="cpu|cuda|cuda:N",
+                             help="Where the pose model runs (torch backend; OpenVINO and ONNX stay on the CPU). "
+                                  "cuda with --workers N: worker k on cuda:<k mod GPUs>; on --ray: one GPU per task.")
+
+
+def workers_from_cli(workers: int, ray: str | None, device: str = "cpu"):
+    """A ``rangebench.schedule.Workers`` from the options (``device``: the detector's,
+    already resolved; a cuda one asks Ray for one GPU per unit)."""
     from rangebench.schedule import Workers
 
-    return Workers(processes=int(workers), ray=ray)
+    return Workers(processes=int(workers), ray=ray, gpus_per_unit=int(device.startswith("cuda")))
+
+
+def detector_device(device: str, backend: str, model: str | None, ray: str | None) -> str:
+    """The detector's device for ``--device``: checked against this machine (or left to
+    the Ray cluster) before any work starts; a GPU request on a CPU-only backend says so
+    in one line and runs on the CPU."""
+    from pathlib import Path
+
+    from rangebench import progress
+    from rangebench.detect.backend import model_format, resolve_model
+    from rangebench.detect.device import resolve_device
+
+    fmt = backend if model is None or Path(model).suffix.lower() == ".pt" else model_format(resolve_model(model))
+    used, note = resolve_device(device, fmt, on_ray=ray is not None)
+    if note:
+        progress.message(note)
+    return used

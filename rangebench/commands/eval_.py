@@ -10,7 +10,7 @@ from rich import box
 from rich.table import Table
 
 from rangebench.commands._common import JSON_OPTION, emit, out_console
-from rangebench.commands._workers import RAY_OPTION, WORKERS_OPTION, workers_from_cli
+from rangebench.commands._workers import DEVICE_OPTION, RAY_OPTION, WORKERS_OPTION, detector_device, workers_from_cli
 from rangebench.errors import RangebenchError
 
 
@@ -178,7 +178,7 @@ def register(app: typer.Typer) -> None:
         no_rerun: bool = typer.Option(False, "--no-rerun", help="Do not write run.rrd."),
         no_cache: bool = typer.Option(False, "--no-cache", help="Sweep again even if detections.json matches."),
         seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
-        workers: int = WORKERS_OPTION, ray: str = RAY_OPTION,
+        workers: int = WORKERS_OPTION, ray: str = RAY_OPTION, device: str = DEVICE_OPTION,
         trust_model_code: bool = typer.Option(False, "--trust-model-code",
                                               help="Load a .pt model even if unpickling it runs code (only for "
                                                    "files you trust; see docs/reliability.md)."),
@@ -196,12 +196,14 @@ def register(app: typer.Typer) -> None:
             tiles = TileConfig(tile_px=tile, overlap_px=overlap, full_frame=full_frame)
         except ValueError as e:
             raise RangebenchError(f"--tile/--overlap: {e}") from None
+        device = detector_device(device, backend, model, ray)  # before any work: no GPU here is one line
         det = DetectorConfig(model=model, backend=backend, imgsz=imgsz, conf=conf, batch=batch,
-                             trust_model_code=trust_model_code, precision=precision)
+                             trust_model_code=trust_model_code, precision=precision, device=device)
         opts = EvalOptions(run=Path(run), bins=bins, detector=det, tiles=tiles,
                            tiling=tiling_config(tiling, adaptive_goal, max_range_m), stride=stride, protocol=protocol,
                            intent_model=intent_model, intent=intent, rerun=not no_rerun, seed=seed,
-                           reuse_detections=not no_cache, progress=True, workers=workers_from_cli(workers, ray))
+                           reuse_detections=not no_cache, progress=True,
+                           workers=workers_from_cli(workers, ray, device))
         from rangebench.runio import disk_full_is_one_line
 
         with disk_full_is_one_line(run):

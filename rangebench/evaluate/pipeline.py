@@ -413,7 +413,10 @@ def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: 
     if opts.workers is not None and opts.workers.parallel:
         if tiler is not None:
             raise RangebenchError("--tiling adaptive runs in one process for now; leave out --workers")
-        cached_detector(det_cfg, exported)  # a model that does not load is one line before any unit runs
+        from dataclasses import replace
+
+        # a model that does not load is one line before any unit runs (on the CPU: the GPUs may be the cluster's)
+        cached_detector(replace(det_cfg, device="cpu"), exported)
         return sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress)
     if tiler is not None:
         return _sweep(run, det_cfg, tile_cfg, frames, opts.progress, tiler), None

@@ -83,6 +83,7 @@ def sweep_frame_range(det_cfg, tile_cfg, clip_path: str, local_frames: list[int]
 
     if det_cfg.threads is None and worker_threads():
         det_cfg = replace(det_cfg, threads=worker_threads())
+    det_cfg = worker_detector_device(det_cfg)
     t0 = time.perf_counter()
     detector = cached_detector(det_cfg, exported)
     setup_s = time.perf_counter() - t0
@@ -92,7 +93,19 @@ def sweep_frame_range(det_cfg, tile_cfg, clip_path: str, local_frames: list[int]
     for f in local_frames:
         out.setdefault(frame_offset + int(f), PoseDetections.empty())
     save_detections(Path(out_path), out)
-    return {"frames": len(local_frames), "sweep_s": time.perf_counter() - t0, "setup_s": setup_s}
+    return {"frames": len(local_frames), "sweep_s": time.perf_counter() - t0, "setup_s": setup_s,
+            "device": det_cfg.device}
+
+
+def worker_detector_device(det_cfg):
+    """``det_cfg`` with this worker's own GPU for ``device="cuda"`` (worker k on
+    ``cuda:<k mod GPUs>``; a Ray task on the one GPU Ray gave it); unchanged on the CPU."""
+    if det_cfg.device == "cpu":
+        return det_cfg
+    from rangebench.detect.device import cuda_device_count
+    from rangebench.schedule import device_for_worker, worker_index
+
+    return replace(det_cfg, device=device_for_worker(det_cfg.device, worker_index(), cuda_device_count()))
 
 
 def _key_dir(run_path: Path, key: dict) -> Path:
@@ -149,7 +162,8 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
     for f in frames:
         dets.setdefault(f, PoseDetections.empty())
     record = {"workers": workers.describe(),
-              "units": [{**r.timing(), "setup_s": round(r.value["setup_s"], 3)} for r in results],
+              "units": [{**r.timing(), "setup_s": round(r.value["setup_s"], 3), "device": r.value["device"]}
+                        for r in results],
               "units_reused": len(units) - len(todo)}
     return dets, record
 
