@@ -150,11 +150,16 @@ def test_intent_scoring_skips_static_cutouts():
     ]
     frames = {(0, 0): (list(range(T)), [0] * T), (0, 1): (list(range(T)), [0] * T)}
     _apply_intent(rows, load_classifier(None), sequence_intent, frames, dets)
-    assert rows[0]["intent_pred"] in INTENTS and rows[0]["n_intent_windows"] > 0
+    # a standing, barely moving skeleton: the shipped model reads an intent in every window
+    # but under its abstain rule's top-probability floor, so the row abstains
+    assert rows[0]["intent_pred_all_windows"] in INTENTS and rows[0]["n_intent_windows"] > 0
+    assert rows[0]["intent_pred"] is None and rows[0]["intent_abstained"] is True
     assert rows[1]["intent_pred"] is None and rows[1]["n_intent_windows"] == 0 and rows[1]["intent_note"] == STATIC_NOTE
     table, _ = bin_table(rows, np.array([0.0, 20.0]), np.random.default_rng(0), n_boot=50)
     by = {e["series"]: e for e in table}
-    assert by["avatar"]["n_intent"] == 1 and by["real cutout"]["n_intent"] == 0
+    assert by["avatar"]["n_intent"] == 0 and by["avatar"]["n_intent_abstained"] == 1
+    assert by["avatar"]["intent_coverage"] == 0.0 and by["real cutout"]["n_intent"] == 0
+    assert math.isnan(by["real cutout"]["intent_coverage"]) and by["real cutout"]["n_intent_abstained"] == 0
     assert math.isnan(by["real cutout"]["intent_accuracy"])
     assert _static_footnote(rows) == "real cutouts are static photos (no motion): not scored for intent"
 

@@ -151,6 +151,8 @@ def test_character_label_is_one_compact_line():
         "c3 avatar 42 m · detected 0.50 · go away ✓"
     assert character_label(a, float("nan"), {"intent_pred": "dancing", "intent": "laughing"}) == \
         "c3 avatar 42 m · missed · dancing ✗ (is laughing)"
+    assert character_label(a, 0.6, {"intent_pred": None, "intent_abstained": True, "intent": "dancing"}) == \
+        "c3 avatar 42 m · detected 0.60 · intent abstained"
 
 
 def _close_d50_bins():

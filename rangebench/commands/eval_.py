@@ -27,6 +27,25 @@ def _ci(e, key, digits=2):
     return f"{_f(v, digits)} [{_f(ci[0], digits)}–{_f(ci[1], digits)}]"
 
 
+def _intent_cell(e: dict) -> str:
+    """Accuracy over the answered characters, with answered / n scored (answered + abstained)."""
+    n_ans, n_ab = e.get("n_intent", 0), e.get("n_intent_abstained", 0)
+    if not n_ans + n_ab:
+        return "—"
+    return f"{_f(e['intent_accuracy'])} ({n_ans}/{n_ans + n_ab})"
+
+
+def _intent_lines(r: dict) -> list[str]:
+    """The intent classifier's caption and how many characters it answered."""
+    from rangebench.evaluate.metrics import intent_coverage_line
+
+    ic = r.get("intent_classifier")
+    if not ic:
+        return []
+    cover = intent_coverage_line(r["summary"]["series"], ic.get("abstain"))
+    return [f"intent classifier: {ic['caption']}"] + ([f"intent: {cover}"] if cover else [])
+
+
 def print_result(r: dict) -> None:
     """The rich tables shown without ``--json``."""
     c = out_console
@@ -39,19 +58,19 @@ def print_result(r: dict) -> None:
             f"@ imgsz {r['imgsz']}, {r['stride_note']}{cached}")
     c.print(f"{r['n_frames_evaluated']} frames, {r['n_detections']} detections, {r['n_characters']} "
             f"character-sequences; intent: {r['intent']}")
-    if r.get("intent_classifier"):
-        c.print(f"intent classifier: {r['intent_classifier']['caption']}")
+    for line in _intent_lines(r):
+        c.print(line, highlight=False)
     if not r["n_characters"]:
         c.print("[yellow]no ground-truth characters in the evaluated frames: nothing to bin[/]")
     t = Table(title="By distance bin (95% bootstrap intervals)", title_justify="left", box=box.SIMPLE_HEAD,
               pad_edge=False)
-    for col in ("bin m", "series", "n", "detection rate", "kpts > 0.5", "OKS AP", "intent"):
+    for col in ("bin m", "series", "n", "detection rate", "kpts > 0.5", "OKS AP", "intent (ans./n)"):
         t.add_column(col, justify="right", no_wrap=True)
     for e in r["bins"]:
         if not e["n_characters"]:
             continue
         t.add_row(e["bin"], e["series"], str(e["n_characters"]), _ci(e, "detection_rate"),
-                  _ci(e, "visible_keypoints", 1), _f(e["oks_ap"], 3), _f(e["intent_accuracy"]))
+                  _ci(e, "visible_keypoints", 1), _f(e["oks_ap"], 3), _intent_cell(e))
     c.print(t)
     t = Table(title="Range where the detection rate first drops below 0.5", title_justify="left",
               box=box.SIMPLE_HEAD, pad_edge=False)

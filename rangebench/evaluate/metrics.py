@@ -114,7 +114,7 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
             "view_elevation_deg": _nanmean(r["elev"]), "source_view_elevation_deg": r["source_view_elevation_deg"],
             "static": r["static"],
             "first_frame": int(r["frames"][0]), "last_frame": int(r["frames"][-1]),
-            "intent_pred": None, "c10": math.nan, "n_intent_windows": 0,
+            "intent_pred": None, "intent_abstained": False, "c10": math.nan, "n_intent_windows": 0,
         })
     return rows
 
@@ -175,7 +175,7 @@ def resort_rows(track_det: dict[int, int | None], dets_by_frame: dict[int, PoseD
             "gt_distance_m": gt_m,
             "ground_range_m": math.nan, "pixel_height": math.nan, "fits_in_tile_fraction": math.nan,
             "first_frame": fs[0], "last_frame": fs[-1],
-            "intent_pred": None, "c10": math.nan, "n_intent_windows": 0,
+            "intent_pred": None, "intent_abstained": False, "c10": math.nan, "n_intent_windows": 0,
         })
     return rows
 
@@ -183,6 +183,66 @@ def resort_rows(track_det: dict[int, int | None], dets_by_frame: dict[int, PoseD
 def _series_of(rows: list[dict]) -> list[str]:
     present = {r["source"] for r in rows}
     return [s for s in SERIES_ORDER if s in present] + sorted(present - set(SERIES_ORDER))
+
+
+def intent_columns(sel: list[dict], rng: np.random.Generator, n_boot: int) -> dict:
+    """The intent columns of one bin's rows. ``intent_accuracy`` (with a bootstrap
+    interval), ``c10_mean`` and the c10 >= 0.8 columns are over the answered rows
+    (``intent_pred`` set); ``n_intent_abstained`` counts the rows the classifier's abstain
+    rule left unanswered, ``intent_coverage`` = answered / (answered + abstained) and
+    ``intent_accuracy_all_windows`` is the accuracy of the same rows with the rule off."""
+    ip = [(r["intent_pred"], r["intent"], r["c10"]) for r in sel if r.get("intent_pred") is not None]
+    correct = np.array([p == t for p, t, _ in ip], float)
+    c10 = np.array([c for _, _, c in ip], float)
+    conf = np.isfinite(c10) & (c10 >= C10_CONFIDENT)
+    boot_i = bootstrap_means(correct, rng, n_boot)
+    n_ab = sum(1 for r in sel if r.get("intent_abstained"))
+    forced = [r["intent_pred_all_windows"] == r["intent"] for r in sel if r.get("intent_pred_all_windows")]
+    return {"intent_accuracy": _nanmean(correct), "intent_accuracy_ci": list(interval(boot_i)),
+            "n_intent": len(ip), "n_intent_abstained": n_ab,
+            "intent_coverage": len(ip) / (len(ip) + n_ab) if ip or n_ab else math.nan,
+            "intent_accuracy_all_windows": _nanmean(np.array(forced, float)),
+            "c10_mean": _nanmean(c10),
+            "acc_at_c10_0.8": _nanmean(correct[conf]) if len(ip) else math.nan,
+            "coverage_c10_0.8": float(conf.mean()) if len(ip) else math.nan}
+
+
+def intent_summary(rows: list[dict]) -> dict:
+    """Intent over all of a series' rows: ``n_answered`` and ``accuracy_answered`` (rows
+    the classifier answered), ``n_abstained``, ``coverage`` = answered / (answered +
+    abstained), and ``accuracy_all_windows`` (the same rows, abstain rule off)."""
+    ans = [r["intent_pred"] == r["intent"] for r in rows if r.get("intent_pred") is not None]
+    n_ab = sum(1 for r in rows if r.get("intent_abstained"))
+    forced = [r["intent_pred_all_windows"] == r["intent"] for r in rows if r.get("intent_pred_all_windows")]
+    return {"n_answered": len(ans), "n_abstained": n_ab,
+            "coverage": len(ans) / (len(ans) + n_ab) if ans or n_ab else math.nan,
+            "accuracy_answered": _nanmean(np.array(ans, float)),
+            "accuracy_all_windows": _nanmean(np.array(forced, float))}
+
+
+def intent_coverage_line(series_summary: dict, rule: dict | None) -> str | None:
+    """One line on how many characters the classifier answered, per series (from the
+    summary's ``intent``), e.g. ``"a character is not answered when all its windows have top
+    p < 0.55 or c10 < 0.50: avatar 3 of 5 answered (coverage 0.60), accuracy 0.67 on those, 0.40 on all
+    5 with the rule off"``; None when no series has intent rows."""
+    parts = []
+    for s, v in series_summary.items():
+        it = v.get("intent") or {}
+        n_ans, n_ab = it.get("n_answered", 0), it.get("n_abstained", 0)
+        if not n_ans + n_ab:
+            continue
+        acc, forced = it.get("accuracy_answered"), it.get("accuracy_all_windows")
+        txt = f"{s} {n_ans} of {n_ans + n_ab} answered (coverage {it['coverage']:.2f})"
+        if acc is not None and math.isfinite(acc):
+            txt += f", accuracy {acc:.2f} on those"
+        if rule and forced is not None and math.isfinite(forced):
+            txt += f", {forced:.2f} on all {n_ans + n_ab} with the rule off"
+        parts.append(txt)
+    if not parts:
+        return None
+    head = (f"a character is not answered when all its windows have top p < {rule['p_min']:.2f} "
+            f"or c10 < {rule['c10_min']:.2f}" if rule else "no abstain rule: every character with a window is answered")
+    return f"{head}: {'; '.join(parts)}"
 
 
 def bin_table(rows: list[dict], edges: np.ndarray, rng: np.random.Generator, n_boot: int = 1000,
@@ -217,11 +277,6 @@ def bin_table(rows: list[dict], edges: np.ndarray, rng: np.random.Generator, n_b
             boot_rates[:, bi] = boot_d
             rates[bi] = _nanmean(det)
             x_pos[bi] = _nanmean([r["distance_m"] for r in sel])
-            ip = [(r["intent_pred"], r["intent"], r["c10"]) for r in sel if r.get("intent_pred") is not None]
-            correct = np.array([p == t for p, t, _ in ip], float)
-            c10 = np.array([c for _, _, c in ip], float)
-            conf = np.isfinite(c10) & (c10 >= C10_CONFIDENT)
-            boot_i = bootstrap_means(correct, rng, n_boot)
             entry = {
                 "bin": bin_label(lo, hi), "lo_m": lo, "hi_m": hi, "series": s,
                 "n_characters": len(sel), "n_frames": int(sum(r["n_frames"] for r in sel)),
@@ -231,11 +286,7 @@ def bin_table(rows: list[dict], edges: np.ndarray, rng: np.random.Generator, n_b
                 "n_with_keypoints": int(np.isfinite(kp).sum()),
                 "oks_mean": _nanmean([r["oks"] for r in sel]),
                 "oks_ap": math.nan, "oks_ap50": math.nan,
-                "intent_accuracy": _nanmean(correct), "intent_accuracy_ci": list(interval(boot_i)),
-                "n_intent": len(ip),
-                "c10_mean": _nanmean(c10),
-                "acc_at_c10_0.8": _nanmean(correct[conf]) if len(ip) else math.nan,
-                "coverage_c10_0.8": float(conf.mean()) if len(ip) else math.nan,
+                **intent_columns(sel, rng, n_boot),
             }
             if ap_fn is not None and sel:
                 ap = ap_fn(lo, hi, s)
@@ -253,5 +304,6 @@ def bin_table(rows: list[dict], edges: np.ndarray, rng: np.random.Generator, n_b
             "n_boot_never_below": never,
             "n_characters": int(sum(1 for r in rows if r["source"] == s)),
             "detection_rate": _nanmean([r["detection_rate"] for r in rows if r["source"] == s]),
+            "intent": intent_summary([r for r in rows if r["source"] == s]),
         }
     return table, summary

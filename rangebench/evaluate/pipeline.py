@@ -217,7 +217,7 @@ def _describe_classifier(clf) -> dict | None:
 
 def _apply_intent(rows: list[dict], clf, seq_intent, series_frames: dict[tuple[int, int], tuple[list[int], list]],
                   dets_by_frame, show_progress: bool = False) -> None:
-    """Fill ``intent_pred``/``c10`` of each row from its per-frame detections; a static
+    """Fill the intent columns of each row (``_fill_intent``) from its per-frame detections; a static
     cutout (one photo, no motion, no intent) is skipped and says so in ``intent_note``."""
     with progress.task("intent", len(rows), unit="characters", enabled=show_progress) as bar:
         for r in rows:
@@ -238,10 +238,20 @@ def _row_intent(r: dict, clf, seq_intent, series_frames, dets_by_frame) -> None:
             if j is not None and j >= 0:
                 d = dets_by_frame[f]
                 xy[t], conf[t], present[t] = d.kpt_xy_px[j], d.kpt_conf[j], True
-        res = seq_intent(clf, xy, conf, present)
-        r["intent_pred"] = res.get("intent")
-        r["c10"] = math.nan if res.get("c10") is None else float(res["c10"])
-        r["n_intent_windows"] = int(res.get("n_windows", 0))
+        _fill_intent(r, seq_intent(clf, xy, conf, present))
+
+
+def _fill_intent(r: dict, res: dict) -> None:
+    """A row's intent columns from ``sequence_intent``: ``intent_pred`` is the vote of the
+    windows the classifier's abstain rule answers (None when it answers none of them:
+    ``intent_abstained`` True); ``intent_pred_all_windows`` the vote of every window, as
+    if the rule were off; ``c10`` the mean over every window."""
+    r["intent_pred"] = res.get("intent_answered", res.get("intent"))
+    r["intent_abstained"] = bool(res.get("abstained", False))
+    r["intent_pred_all_windows"] = res.get("intent")
+    r["c10"] = math.nan if res.get("c10") is None else float(res["c10"])
+    r["n_intent_windows"] = int(res.get("n_windows", 0))
+    r["n_intent_windows_answered"] = r["n_intent_windows"] - int(res.get("n_abstained", 0))
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -465,6 +475,18 @@ def _intent(opts: EvalOptions, scored: Scored, dets_by_frame) -> tuple[str, dict
     return note, _describe_classifier(clf)
 
 
+def _intent_caption(result: dict) -> str | None:
+    """The figure's line over the intent panel: the classifier, then how many characters
+    its abstain rule answered and the accuracy on those (``metrics.intent_coverage_line``)."""
+    from rangebench.evaluate.metrics import intent_coverage_line
+
+    ic = result.get("intent_classifier")
+    if not ic:
+        return None
+    cover = intent_coverage_line(result["summary"]["series"], ic.get("abstain"))
+    return ic["caption"] if cover is None else f"{ic['caption']}; {cover}"
+
+
 def _static_footnote(rows: list[dict]) -> str | None:
     """Why a series has no intent: ``"real cutouts are static photos ..."``, None if none is static."""
     static = {r["source"] for r in rows if r.get("static")}
@@ -507,7 +529,7 @@ def _write_outputs(run, out: Path, opts, result, scored: Scored, dets, frames, t
                 intent_note=None if result["intent"] == "ok" else result["intent"], threshold_range=crossing,
                 threshold_ci={s: v["drop_below_range_ci_m"] for s, v in summary["series"].items()},
                 intent_footnote=_static_footnote(scored.rows), unmatched=_plain(result["unmatched"]),
-                intent_caption=(result.get("intent_classifier") or {}).get("caption"))
+                intent_caption=_intent_caption(result))
     clock.lap("figure_s")
     outputs = ["detections.json", "tracks.json", "metrics.csv", "metrics.json", "figure.png", "eval_manifest.json"]
     if opts.rerun:

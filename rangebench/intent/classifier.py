@@ -40,6 +40,14 @@ def c10_score(predictions: Sequence) -> float:
     return Counter(preds).most_common(1)[0][1] / len(preds)
 
 
+def abstain_mask(pmax, c10, rule: dict) -> np.ndarray:
+    """(N,) bool: windows an abstain rule ``{"p_min", "c10_min"}`` does not answer (top-class
+    probability under ``p_min`` or c10 under ``c10_min``; a model without a forecast passes
+    c10 = 1)."""
+    return (np.asarray(pmax) < float(rule.get("p_min", 0.0)) - 1e-9) | \
+        (np.asarray(c10) < float(rule.get("c10_min", 0.0)) - 1e-9)
+
+
 def normalization_meta() -> dict:
     return {"version": nz.NORM_VERSION, "conf_threshold": nz.CONF_THRESHOLD, "max_gap_frames": nz.MAX_GAP_FRAMES,
             "scale": "torso diagonal", "clip": nz.CLIP}

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from rangebench.intent.classifier import ROLLOUT_STEPS, IntentClassifier, c10_score
+from rangebench.intent.classifier import ROLLOUT_STEPS, IntentClassifier, abstain_mask, c10_score
 
 log = logging.getLogger(__name__)
 
@@ -316,13 +316,6 @@ def risk_coverage(correct: np.ndarray, score: np.ndarray, n_points: int = 10) ->
         pts.append({"coverage": float(keep.mean()), "threshold": float(thr),
                     "accuracy": float(correct[keep].mean()), "risk": float(1 - correct[keep].mean())})
     return {"points": pts, "aurc": float(np.mean(1 - cum))}
-
-
-def abstain_mask(pmax: np.ndarray, c10: np.ndarray, rule: dict) -> np.ndarray:
-    """(N,) bool: windows the rule abstains on (top probability under ``p_min`` or c10
-    under ``c10_min``)."""
-    return (np.asarray(pmax) < float(rule.get("p_min", 0.0)) - 1e-9) | \
-        (np.asarray(c10) < float(rule.get("c10_min", 0.0)) - 1e-9)
 
 
 def abstain_metrics(pred, label, pmax, c10, rule: dict, classes) -> dict:

@@ -16,7 +16,8 @@ METRICS_CSV_COLUMNS = ("bin", "lo_m", "hi_m", "series", "n_characters", "n_frame
                        "detection_rate", "detection_rate_ci", "visible_keypoints", "visible_keypoints_ci",
                        "n_with_keypoints", "oks_mean", "oks_ap", "oks_ap50", "intent_accuracy",
                        "intent_accuracy_ci", "n_intent", "c10_mean", "acc_at_c10_0.8", "coverage_c10_0.8",
-                       "bin_unmatched_per_frame", "bin_precision")
+                       "bin_unmatched_per_frame", "bin_precision", "n_intent_abstained", "intent_coverage",
+                       "intent_accuracy_all_windows")
 
 
 def metrics_csv(table: list[dict]) -> str:

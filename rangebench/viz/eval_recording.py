@@ -60,9 +60,12 @@ def log_adaptive_layout(rec, frame: int, lay, width_px: int) -> None:
 
 def _intent_label(row: dict | None) -> str:
     """``" · go away ✓"`` or ``" · dancing ✗ (is laughing)"`` for a classified character,
-    ``" · static: no intent"`` for a one-photo cutout."""
+    ``" · static: no intent"`` for a one-photo cutout, ``" · intent abstained"`` for one the
+    classifier's abstain rule did not answer."""
     if row and row.get("static"):
         return " · static: no intent"
+    if row and row.get("intent_abstained"):
+        return " · intent abstained"
     if not row or not row.get("intent_pred"):
         return ""
     ok = "✓" if row.get("intent_pred") == row.get("intent") else f"✗ (is {row.get('intent')})"

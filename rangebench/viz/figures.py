@@ -25,6 +25,15 @@ def _series_arrays(bins: list[dict], series: str, key: str):
     return v, ci, n
 
 
+def _no_intent_text(bins: list[dict]) -> str:
+    """What the intent panel says when no character was answered."""
+    n_ab = int(sum(b.get("n_intent_abstained", 0) for b in bins))
+    if not n_ab:
+        return "no intent predictions"
+    who = "the one scored character" if n_ab == 1 else f"all {n_ab} scored characters"
+    return f"no intent answered: the classifier abstained on {who}"
+
+
 def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle: str = "",
                 intent_note: str | None = "no intent model", threshold_range: dict | None = None,
                 threshold_ci: dict | None = None, intent_footnote: str | None = None,
@@ -37,7 +46,7 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
     ``intent_footnote``: a line under the intent panel (e.g. why a series has no intent).
     ``unmatched``: eval's unmatched-detections summary (``evaluate.unmatched``), drawn as a fourth panel.
     ``intent_caption`` names the intent classifier (what it is, its classes, what it was
-    trained on) over the intent panel."""
+    trained on) and how many characters it answered over the intent panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -51,7 +60,7 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
     fig, axes = plt.subplots(1, n_panels, figsize=(16 if n_panels == 3 else 21.4, 5.2), layout="constrained")
     panels = [("detection_rate", "detection rate (IoU >= 0.3)", (-0.03, 1.12)),
               ("visible_keypoints", "keypoints with conf > 0.5 (of 17)", (-0.5, 17.5)),
-              ("intent_accuracy", "intent accuracy", (-0.03, 1.05))]
+              ("intent_accuracy", "intent accuracy (answered characters)", (-0.03, 1.05))]
     offsets = np.linspace(-0.12, 0.12, max(len(series), 1)) if len(series) > 1 else [0.0]
     for ax, (key, ylabel, ylim) in zip(axes, panels):
         any_value = False
@@ -75,7 +84,7 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
         if key == "intent_accuracy" and (intent_note or not any_value):
             import textwrap
 
-            ax.text(0.5, 0.5, textwrap.fill(intent_note or "no intent predictions", 34),
+            ax.text(0.5, 0.5, textwrap.fill(intent_note or _no_intent_text(bins), 34),
                     transform=ax.transAxes, ha="center", va="center", fontsize=12, color="0.4")
         if key == "intent_accuracy" and intent_footnote:
             import textwrap
@@ -85,7 +94,7 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
         if key == "intent_accuracy" and intent_caption:
             import textwrap
 
-            ax.set_title(textwrap.fill(intent_caption, 60), fontsize=8, color="0.25")
+            ax.set_title(textwrap.fill(intent_caption, 72), fontsize=7.5, color="0.25")
     fp_legend = unmatched_panel(axes[3], fp_bins, labels, unmatched["overall"]) if fp_bins else ([], [])
     axes[0].axhline(0.5, color="0.5", lw=0.8, ls="--")
     # characters per bin, per series, along the top of the first panel: how much each marker rests on
