@@ -73,7 +73,7 @@ VOLATILE = {"timings", "run", "outputs"}
 
 DIGESTS = {
     "park": {"ground_truth": "c9dd12a233ed9c113c0a97d2d31de6752f6c402a86a4d40a8c67f3f39f94e334",
-             "metrics": "a6f9c041920953cbabefb10ea1bebabce63c73f17b5111e63477096c85d3ffa0"},
+             "metrics": "6d357907adfd3e33d475fe3adb9ada061464fcff2befc57f83f485d12e4da2ff"},
     "resort": {"ground_truth": "118f7750877cab2890b31e7ad175833d4e1a01cb7526ec3b319cc52b9473115c",
                "metrics": "b3b2c3bd3f222d23fa9c0ea187b7078cf18aaa29ad12b9fe2c6873fcf05ca720"},
 }
@@ -141,5 +141,5 @@ def test_golden_run_is_unchanged(golden_env, protocol):
     m = json.loads((run / "metrics.json").read_text())
     # the run measures something: people found, keypoints and intent read (so the digest guards real
     # values; the resort subject's windows all fall under the shipped model's abstain rule)
-    assert m["n_detections"] > 0 and any(r["n_matched"] > 0 and r["intent_pred_all_windows"] for r in m["rows"])
+    assert m["n_detections"] > 0 and any(r["n_matched"] > 0 and r.get("intent_pred_all_windows") for r in m["rows"])
     assert got == DIGESTS[protocol]

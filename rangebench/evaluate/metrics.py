@@ -114,7 +114,8 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
             "view_elevation_deg": _nanmean(r["elev"]), "source_view_elevation_deg": r["source_view_elevation_deg"],
             "static": r["static"],
             "first_frame": int(r["frames"][0]), "last_frame": int(r["frames"][-1]),
-            "intent_pred": None, "intent_abstained": False, "c10": math.nan, "n_intent_windows": 0,
+            "intent_pred": None, "intent_abstained": False, "intent_pred_all_windows": None, "c10": math.nan,
+            "n_intent_windows": 0, "n_intent_windows_answered": 0,
         })
     return rows
 
@@ -175,7 +176,8 @@ def resort_rows(track_det: dict[int, int | None], dets_by_frame: dict[int, PoseD
             "gt_distance_m": gt_m,
             "ground_range_m": math.nan, "pixel_height": math.nan, "fits_in_tile_fraction": math.nan,
             "first_frame": fs[0], "last_frame": fs[-1],
-            "intent_pred": None, "intent_abstained": False, "c10": math.nan, "n_intent_windows": 0,
+            "intent_pred": None, "intent_abstained": False, "intent_pred_all_windows": None, "c10": math.nan,
+            "n_intent_windows": 0, "n_intent_windows_answered": 0,
         })
     return rows
 
