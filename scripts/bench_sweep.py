@@ -193,7 +193,7 @@ def _park_case(park_run: Path | None, n: int):
     park run folder's composite (read only) or, without one, the most detailed rendered
     park footage, each with its real pose."""
     if park_run is not None:
-        from rangebench.evaluate.runfolder import load_run
+        from rangebench.runfolder import load_run
 
         run = load_run(park_run)
         clip = run.clips[0]

@@ -5,12 +5,14 @@ feet are on the ground there (``camera.person_height_per_row``). Each row gets t
 smallest scale of a small fixed set that lifts that height into the detector's reliable
 band (``curve.ReliableBand``); rows at or above the horizon, beyond ``max_range_m`` or
 where even the largest scale cannot reach the band's 0.5 height are not swept. Runs of
-rows with one scale form bands; a band's tiles are ``imgsz / scale`` frame pixels, reach
-up by the person height at the band's top row (so a person whose feet are in the band is
-whole in it, which makes neighbouring bands overlap) and overlap each other by at least
-the expected person height at the lower tile's bottom row. Every tile is resized to an
-``imgsz`` wide model input (as tall, or a multiple of 128 px less for a thin band), so
-all scales share a few input shapes of one dynamic export and fill the same batches.
+rows with one scale form bands; a band's tiles are ``imgsz / scale`` frame pixels wide,
+reach up by the person height at the band's top row (so a person whose feet are in the
+band is whole in it, which makes neighbouring bands overlap), overlap sideways by
+``WIDTH_FRACTION`` of the expected person height (a person is narrower than tall) and,
+where a band needs more than one tile row, vertically by the person height. A band's
+tile rows are as few and as short as model inputs up to ``MAX_INPUT_H`` tall allow
+(input heights multiples of ``HEIGHT_STEP``), so all scales share a few input shapes of
+one dynamic export and fill the same batches.
 
 Pure numpy; the sweep (``detect.sweep``) runs a ``TileLayout``.
 """
@@ -36,7 +38,9 @@ TILINGS = ("uniform", "adaptive")
 DEFAULT_SCALES = (0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0)
 SCALE_LIMITS = (0.25, 4.0)
 STRIDE = 32  # model input sides are multiples of it
-HEIGHT_STEP = 128  # a thin band's model input height is a multiple of it: at most 5 input shapes at 640
+HEIGHT_STEP = 128  # a band's model input height is a multiple of it: at most 8 input heights
+MAX_INPUT_H = 1024  # the tallest model input of a band's tile row
+WIDTH_FRACTION = 0.6  # sideways tile overlap per expected person height
 
 
 @dataclass(frozen=True)
@@ -130,11 +134,11 @@ class TileLayout:
         return f"tile:{i}:b{int(self.tile_band[i])}:s{float(self.tile_scale[i]):g}"
 
     def input_hw(self, i: int, imgsz: int) -> tuple[int, int]:
-        """Model input (h, w) of tile ``i``: its side times its scale, padded up to the
-        model stride, at most ``imgsz``."""
+        """Model input (h, w) of tile ``i``: its sides times its scale, padded up to the
+        model stride; at most ``imgsz`` wide and ``max(imgsz, MAX_INPUT_H)`` tall."""
         x0, y0, x1, y1 = self.tiles[i]
         s = float(self.tile_scale[i])
-        return (min(imgsz, -(-round((y1 - y0) * s) // STRIDE) * STRIDE),
+        return (min(max(imgsz, MAX_INPUT_H), -(-round((y1 - y0) * s) // STRIDE) * STRIDE),
                 min(imgsz, -(-round((x1 - x0) * s) // STRIDE) * STRIDE))
 
     def cost(self, imgsz: int, size: tuple[int, int], full_frame_imgsz: int) -> float:
@@ -225,9 +229,23 @@ def _band_tiles(width_px: int, height_px: int, y0: int, y1: int, tile_w: int, ti
     ys.append(y_last)
     out = []
     for y in ys:
-        xs = _starts(width_px, tw, min(overlap_at(y + th), tw // 2))
+        xs = _starts(width_px, tw, min(int(math.ceil(WIDTH_FRACTION * overlap_at(y + th))), tw // 2))
         out += [(x, y, x + tw, y + th) for x in xs]
     return out
+
+
+def _tile_height(band_px: int, scale: float, overlap_px: int, imgsz: int) -> int:
+    """Frame pixels of a band's tile rows: as few rows as model inputs up to
+    ``MAX_INPUT_H`` tall allow, each as short as covering the band needs (input heights
+    multiples of ``HEIGHT_STEP``). A band a little taller than one square tile gets one
+    row of taller tiles instead of a second, mostly redundant row; a thin band gets
+    shorter ones (the model's cost per input pixel is flat over these shapes: 15.3-17.9
+    ms per 640x640 on a 2-core Xeon, OpenVINO bf16, heights 128-896)."""
+    max_h = max(imgsz, MAX_INPUT_H) / scale
+    ov = min(overlap_px, int(max_h) // 2)
+    n = max(1, math.ceil((band_px - ov) / (max_h - ov)))
+    need = (band_px + (n - 1) * ov) / n
+    return int(math.ceil(math.ceil(need * scale / HEIGHT_STEP) * HEIGHT_STEP / scale))
 
 
 def build_layout(rows: RowHeights, scale_of_row: np.ndarray, why: list[str | None], width_px: int,
@@ -252,9 +270,7 @@ def build_layout(rows: RowHeights, scale_of_row: np.ndarray, why: list[str | Non
             return int(math.ceil(1.05 * hmax_row[min(max(row, r0), r1 - 1)]))
 
         tile_px = max(STRIDE, int(round(imgsz / s)))
-        # a band thinner than a tile gets shorter tiles (a smaller model input), not a
-        # square one reaching into rows that another band sweeps
-        tile_h = min(tile_px, int(math.ceil(math.ceil((y1 - y0) * s / HEIGHT_STEP) * HEIGHT_STEP / s)))
+        tile_h = _tile_height(y1 - y0, s, overlap_at(y1), imgsz)
         k = len(bands)
         band_tiles = _band_tiles(width_px, H, y0, y1, tile_px, tile_h, overlap_at)
         bands.append(Band(k, r0, r1, y0, y1, s, tile_px, min(overlap_at(r1), tile_px // 2), hmin, hmax,

@@ -373,11 +373,19 @@ def _openvino_u8(path: Path, precision: str):
 
 
 class _OpenVINOStreams:
-    """Runs batches on the streams of a THROUGHPUT-compiled model: one infer request per
-    stream, started with ``start_async`` and waited for from the calling thread only.
-    No Python worker threads and no ``AsyncInferQueue`` callbacks: OpenVINO deadlocked
-    here when two Python threads set dynamic-shape inputs at once, and ultralytics saw
+    """Runs batches on the streams of a THROUGHPUT-compiled model: every batch of a call
+    gets its own infer request (the k-th batch always the k-th request, up to
+    ``MAX_IN_FLIGHT`` at once), all are started with ``start_async`` and waited for from
+    the calling thread only; OpenVINO hands each to the next free stream. Two things
+    measured on a 2-core Xeon: waiting for a round of ``n_streams`` batches before the
+    next left a stream idle behind every short batch, and a request whose input shape
+    changes from call to call (the full-frame pass after the tiles) re-plans itself
+    each time; together 1.7x the time of this scheme on a uniform 4K sweep. No Python
+    worker threads and no ``AsyncInferQueue`` callbacks: OpenVINO deadlocked here when
+    two Python threads set dynamic-shape inputs at once, and ultralytics saw
     ``AsyncInferQueue`` hang on some CPUs."""
+
+    MAX_IN_FLIGHT = 24
 
     def __init__(self, compiled):
         import openvino as ov
@@ -387,12 +395,17 @@ class _OpenVINOStreams:
         self.n_streams = max(1, int(compiled.get_property("OPTIMAL_NUMBER_OF_INFER_REQUESTS")))
         self._requests = [compiled.create_infer_request() for _ in range(self.n_streams)]
 
+    def _pool(self, n: int) -> list:
+        while len(self._requests) < n:
+            self._requests.append(self.compiled.create_infer_request())
+        return self._requests[:n]
+
     def __call__(self, batches: list[np.ndarray]) -> list[np.ndarray]:
         out: list[np.ndarray] = []
-        n = self.n_streams
+        n = self.MAX_IN_FLIGHT
         for i in range(0, len(batches), n):
             chunk = [np.ascontiguousarray(b) for b in batches[i:i + n]]  # alive until waited for
-            reqs = self._requests[:len(chunk)]
+            reqs = self._pool(len(chunk))
             for req, b in zip(reqs, chunk):
                 req.set_input_tensor(self._ov.Tensor(b, shared_memory=True))
                 req.start_async()
