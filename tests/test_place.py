@@ -423,3 +423,53 @@ def test_motion_folder_drives_avatars_and_ground_truth(env, tiny_run):
     assert same and all(kp[k][:, 2].sum() > 0 for k in kp)
     # same seed, same anchors: only the motion differs, so the keypoints do
     assert max(np.abs(kp[k][:, :2] - kb[k][:, :2]).max() for k in same) > 1.0
+
+
+def test_resort_motion_folder_picks_the_clips_intents_and_drives_the_subject(env):
+    """``place --motions DIR`` on a Resort scene: the clips' intents are the folder's, and
+    the subject plays the folder's clip (a real CMU salsa BVH), not a procedural one."""
+    import shutil
+    from pathlib import Path
+
+    from rangebench.bodies.motions import generate_motion, save_motion
+    from rangebench.errors import RangebenchError
+    from rangebench.place.run import run_place
+
+    (env / "tinyresort.yaml").write_text(TINY_RESORT)
+    salsa, proc = env / "resort_salsa", env / "resort_proc"
+    salsa.mkdir()
+    proc.mkdir()
+    src = Path(__file__).resolve().parent.parent / "avatars" / "motions" / "cmu-salsa" / "61_05.bvh.gz"
+    shutil.copy(src, salsa / "dancing_salsa.bvh.gz")
+    save_motion(proc / "dancing_proc.npz", generate_motion("dancing", 3, n_frames=60))
+    kw = dict(scene=str(env / "tinyresort.yaml"), resort_intents=1, resort_seconds=0.4, size=(320, 180))
+    kp = {}
+    for folder in (salsa, proc):
+        run_place(_cfg(env, motions=str(folder), **kw), env / f"run_{folder.name}", show_progress=False)
+        m = json.loads((env / f"run_{folder.name}" / "manifest.json").read_text())
+        assert [c["intent"] for c in m["clips"]] == ["dancing"]
+        gt = _gt(env / f"run_{folder.name}")
+        assert {a["intent"] for a in gt["annotations"]} == {"dancing"} and len(gt["annotations"]) == 12
+        kp[folder.name] = np.array([np.reshape(a["keypoints"], (17, 3)) for a in
+                                    sorted(gt["annotations"], key=lambda a: a["image_id"])])
+    # same seed, same path: only the motion differs, so the keypoints do
+    assert np.abs(kp["resort_salsa"][:, :, :2] - kp["resort_proc"][:, :, :2]).max() > 1.0
+    with pytest.raises(RangebenchError, match=r"resort_intents.*holds 1 intent \(dancing\), 2 clips"):
+        run_place(_cfg(env, motions=str(salsa), **{**kw, "resort_intents": 2}), env / "run_two",
+                  show_progress=False)
+
+
+def test_resort_subject_intents_pool():
+    from rangebench.errors import RangebenchError
+    from rangebench.place import PlaceConfig
+    from rangebench.protocols.resort import subject_intents
+    from rangebench.types import INTENTS
+
+    rng = lambda: np.random.default_rng([0, 0x5245534F])  # noqa: E731
+    ten = subject_intents(PlaceConfig(resort_intents=10), rng())
+    assert sorted(ten) == sorted(INTENTS)
+    assert subject_intents(PlaceConfig(resort_intents=3), rng()) == ten[:3]  # the same seeded order
+    eleven = subject_intents(PlaceConfig(resort_intents=11, with_none=True), rng())
+    assert sorted(eleven) == sorted(INTENTS + ("none",))
+    with pytest.raises(RangebenchError, match="resort_intents: expected 1..10, got 11"):
+        PlaceConfig(resort_intents=11)

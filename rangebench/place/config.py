@@ -81,8 +81,9 @@ class PlaceConfig:
         _check_choice("body", self.body, BODIES)
         if self.sequence_length is not None and self.sequence_length < 2:
             raise field_error("sequence_length", f"expected at least 2 frames, got {self.sequence_length}")
-        if not 1 <= self.resort_intents <= 10:
-            raise field_error("resort_intents", f"expected 1..10, got {self.resort_intents}")
+        most = 11 if self.with_none else 10  # one clip per intent
+        if not 1 <= self.resort_intents <= most:
+            raise field_error("resort_intents", f"expected 1..{most}, got {self.resort_intents}")
         if not self.resort_seconds > 0:
             raise field_error("resort_seconds", f"expected > 0, got {self.resort_seconds}")
         if self.size is not None:

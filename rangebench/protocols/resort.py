@@ -22,10 +22,11 @@ from rangebench.evaluate.matching import iou_matrix
 from rangebench.evaluate.metrics import annotation_series, resort_rows
 from rangebench.evaluate.pipeline import Scored, Tracked
 from rangebench.place.jobs import Job, PlacePlan
+from rangebench.place.motion_source import placement_intents
 from rangebench.place.plan import PLAN_HEIGHT_M, SequenceSpan, _facing_camera_yaw
 from rangebench.protocols import Protocol, register
 from rangebench.track import central_track
-from rangebench.types import INTENTS, Placement
+from rangebench.types import Placement
 
 NEAR_M, FAR_M = 5.0, 65.0  # the protocol's distance span
 
@@ -72,6 +73,19 @@ def subject_path(scene, n_frames: int, rng: np.random.Generator, away: bool) -> 
     return a + (b - a) * u
 
 
+def subject_intents(cfg, rng: np.random.Generator) -> list[str]:
+    """The clips' intents, ``cfg.resort_intents`` of them, each once, in a seeded order:
+    from the ten (and ``none`` with ``with_none``), or from those the ``--motions`` folder
+    holds (its clips then drive the subject, as in Park)."""
+    pool = placement_intents(cfg)
+    if cfg.resort_intents > len(pool):
+        where = f"the motion folder {cfg.motions} holds" if cfg.motions else "there are"
+        held = f"{len(pool)} intent{'' if len(pool) == 1 else 's'} ({', '.join(pool)})"
+        raise field_error("resort_intents", f"{where} {held}, {cfg.resort_intents} clips were asked for "
+                                            "(one per intent)")
+    return [pool[i] for i in rng.permutation(len(pool))[: cfg.resort_intents]]
+
+
 def plan_subjects(cfg, scene) -> tuple[int, int, list]:
     """``(frames per clip, sequences per clip, [(Placement, path (n, 3))])`` from the seed."""
     n = int(round(cfg.resort_seconds * scene.fps))
@@ -81,7 +95,7 @@ def plan_subjects(cfg, scene) -> tuple[int, int, list]:
     L = cfg.sequence_length or scene.sequence_length
     per_clip = -(-n // L)
     rng = np.random.default_rng([cfg.seed, 0x5245534F])  # "RESO"
-    intents = [INTENTS[i] for i in rng.permutation(len(INTENTS))[: cfg.resort_intents]]
+    intents = subject_intents(cfg, rng)
     plans = []
     for k, intent in enumerate(intents):
         path = subject_path(scene, n, rng, away=(k % 2 == 0))
