@@ -5,10 +5,11 @@ altitude from 15 m and 30 m ground range (12 clip-views), with clean keypoints.
 
     .venv/bin/python scripts/bench_intent_real.py [--intent-model PATH] [--json OUT]
 
-Per clip-view: the majority vote over 60-frame windows every 10 frames (as ``eval``
-reads a character) and the mean c10; per window: correct or not with its c10 and top
-probability. Reports clip-views read as ``dancing`` (target >= 10/12), window accuracy,
-and c10 for right vs wrong windows (means with counts).
+Per clip-view: the majority vote over 60-frame windows every 10 frames and the mean c10,
+and the vote over the windows the classifier's abstain rule answers (as ``eval`` reads a
+character: none answered = abstained); per window: correct or not with its c10. Reports
+clip-views read as ``dancing`` (target >= 10/12), those the rule answers and how many of
+them as ``dancing``, window accuracy, and c10 for right vs wrong windows (means with counts).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def _mean(v):
 
 def run(model_path=None) -> dict:
     clf = load_classifier(model_path)
-    rows, win_c10 = [], {"right": [], "wrong": []}
+    rows, win_c10, win_answered = [], {"right": [], "wrong": []}, []
     for f in sorted(SALSA.glob("*.bvh.gz")):
         motion, _ = import_bvh(f, intent="dancing")
         kp = coco_keypoints_3d(motion, body_height_m=1.7)
@@ -47,13 +48,22 @@ def run(model_path=None) -> dict:
             ok = [w == "dancing" for w in r["window_intents"]]
             for c, k in zip(r["window_c10"], ok):
                 win_c10["right" if k else "wrong"].append(c)
+            win_answered += [k for k, a in zip(ok, r["window_answered"]) if a]
             rows.append({"clip": f.name.split(".")[0], **v, "person_height_px": round(hpx, 1),
                          "intent": r["intent"], "correct": r["intent"] == "dancing", "c10": r["c10"],
+                         "intent_answered": r["intent_answered"], "abstained": r["abstained"],
+                         "n_windows_answered": r["n_windows"] - r["n_abstained"],
                          "n_windows": r["n_windows"], "window_accuracy": float(np.mean(ok)),
                          "window_intents": {k: r["window_intents"].count(k) for k in set(r["window_intents"])}})
     right = [r["c10"] for r in rows if r["correct"]]
     wrong = [r["c10"] for r in rows if not r["correct"]]
+    answered = [r for r in rows if not r["abstained"]]
     return {"classifier": clf.path, "classes": list(clf.classes),
+            "abstain_rule": {k: v for k, v in (clf.meta.get("abstain") or {}).items() if k in ("p_min", "c10_min")}
+            or None,
+            "clip_views_answered": len(answered),
+            "clip_views_answered_dancing": sum(r["intent_answered"] == "dancing" for r in answered),
+            "windows_answered": len(win_answered), "window_accuracy_answered": _mean(win_answered),
             "clip_views_dancing": sum(r["correct"] for r in rows), "clip_views": len(rows),
             "window_accuracy": _mean([a for r in rows for a in [r["window_accuracy"]] * r["n_windows"]]),
             "c10_clip_view": {"right_mean": _mean(right), "n_right": len(right), "wrong_mean": _mean(wrong),
@@ -74,6 +84,10 @@ def main() -> None:
               f" c10 {row['c10']:.2f}  windows dancing {row['window_accuracy']:.2f}  {row['window_intents']}")
     print(f"clip-views read as dancing: {r['clip_views_dancing']}/{r['clip_views']}; window accuracy "
           f"{r['window_accuracy']:.3f}")
+    print(f"abstain rule {r['abstain_rule']} (as eval applies it): {r['clip_views_answered']}/{r['clip_views']} "
+          f"clip-views answered, {r['clip_views_answered_dancing']} of them as dancing; "
+          f"{r['windows_answered']}/{sum(x['n_windows'] for x in r['rows'])} windows answered, "
+          f"{r['window_accuracy_answered']:.3f} of those as dancing")
     for k in ("c10_clip_view", "c10_window"):
         c = r[k]
         fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
