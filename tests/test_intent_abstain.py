@@ -86,3 +86,20 @@ def test_eval_rows_abstain_and_the_summary_counts_it(shipped):
     assert intent_coverage_line(summary["series"], shipped.meta["abstain"]) == (
         "a character is not answered when all its windows have top p < 0.55 or c10 < 0.50: avatar 2 of 3 answered "
         "(coverage 0.67), accuracy 1.00 on those, 0.67 on all 3 with the rule off")
+
+
+def test_terminal_intent_cell_and_lines():
+    from rangebench.commands.eval_ import _intent_cell, _intent_lines
+
+    assert _intent_cell({"intent_accuracy": 0.5, "n_intent": 2, "n_intent_abstained": 1}) == "0.50 (2/3)"
+    assert _intent_cell({"intent_accuracy": math.nan, "n_intent": 0, "n_intent_abstained": 2}) == "— (0/2)"
+    assert _intent_cell({"intent_accuracy": math.nan, "n_intent": 0, "n_intent_abstained": 0}) == "—"
+    series = {"avatar": {"intent": {"n_answered": 0, "n_abstained": 1, "coverage": 0.0, "accuracy_answered": None,
+                                    "accuracy_all_windows": 1.0}}}
+    r = {"intent_classifier": {"caption": "cnn_lstm (...)", "abstain": {"p_min": 0.55, "c10_min": 0.5}},
+         "summary": {"series": series}}
+    assert _intent_lines(r) == [
+        "intent classifier: cnn_lstm (...)",
+        "intent: a character is not answered when all its windows have top p < 0.55 or c10 < 0.50: avatar 0 of 1 "
+        "answered (coverage 0.00), 1.00 on all 1 with the rule off"]
+    assert _intent_lines({"intent_classifier": None}) == []
