@@ -254,13 +254,13 @@ def scene_env(tmp_path_factory):
 
 def _sharded_render(scene_env, name, workers, kill_unit=None):
     from rangebench.scenes import load_scene_config, open_scene
-    from rangebench.scenes.catalog import scene_folder
+    from rangebench.scenes.catalog import scene_folder, units_folder
 
     root = scene_env["root"] / name
     cfg = load_scene_config(scene_env["cfg"])
     folder = scene_folder(cfg, SIZE, FRAMES, root)
-    # the render's temporary folder is .<key>.<pid>.partial; units mark themselves in .units/running
-    running = folder.with_name(f".{folder.name}.{os.getpid()}.partial") / ".units" / "running"
+    # the render's frame ranges live in .<key>.units (named by the footage, kept until the render is done)
+    running = units_folder(folder) / "running"
     watcher = _kill_when_started(running, kill_unit, delay_s=1.0) if kill_unit else None
     foot = open_scene(cfg, size=SIZE, frames=FRAMES, root=root, progress=False, workers=workers)
     if watcher:
@@ -285,7 +285,51 @@ def test_render_on_two_processes_with_a_killed_worker_is_byte_identical(scene_en
     assert rows["frames 20-39"]["attempts"] == 2 and rows["frames 0-19"]["attempts"] == 1
     assert all(r["frames"] == 20 and r["seconds"] > 0 for r in rows.values())
     assert foot.meta["color_stats"] == scene_env["serial"].meta["color_stats"]
-    assert not list(foot.folder.parent.glob(".*partial"))  # nothing left behind
+    assert not list(foot.folder.parent.glob(".*partial")) and not list(foot.folder.parent.glob(".*.units"))
+    assert t["units_reused"] == 0
+
+
+RENDER_AND_DIE = """
+import sys
+from rangebench.scenes import open_scene, procedural
+from rangebench.schedule import Workers
+procedural.RENDER_UNIT_FRAMES = 10
+open_scene(sys.argv[1], size=(640, 360), frames=40, root=sys.argv[2], progress=False, workers=Workers(processes=2))
+"""
+
+
+def test_killed_render_resumes_with_its_finished_ranges_and_is_byte_identical(scene_env, monkeypatch):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    from rangebench.scenes import load_scene_config, open_scene, procedural
+    from rangebench.scenes.catalog import is_rendered, scene_folder, units_folder
+
+    root = scene_env["root"] / "resume"
+    folder = scene_folder(load_scene_config(scene_env["cfg"]), SIZE, FRAMES, root)
+    units = units_folder(folder)
+    # the whole command (encoder and both workers) killed as soon as its first 10-frame range is finished
+    proc = subprocess.Popen([sys.executable, "-c", RENDER_AND_DIE, str(scene_env["cfg"]), str(root)], cwd=ROOT,
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    t0 = time.monotonic()
+    while not procedural.finished_units(units) and proc.poll() is None and time.monotonic() - t0 < 300:
+        time.sleep(0.005)
+    os.killpg(proc.pid, signal.SIGSTOP)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(30)
+    kept = [int(j.stem.split("_")[1]) for j in procedural.finished_units(units)]  # first frames of the ranges
+    n_kept = len(kept)
+    assert 1 <= n_kept < 4 and not is_rendered(folder), proc.stderr.read().decode()[-2000:]
+    monkeypatch.setattr(procedural, "RENDER_UNIT_FRAMES", 10)
+    foot = open_scene(scene_env["cfg"], size=SIZE, frames=FRAMES, root=root, progress=False)  # serial resume
+    t = foot.meta["timings"]
+    assert t["units_reused"] == n_kept
+    assert [r["unit"] for r in t["units"]] == [f"frames {a}-{a + 9}" for a in range(0, FRAMES, 10) if a not in kept]
+    _same_footage(scene_env["serial"], foot)
+    assert foot.meta["color_stats"] == scene_env["serial"].meta["color_stats"]
+    assert not units.exists() and not list(folder.parent.glob(".*partial"))  # the dead render's leftovers are gone
 
 
 @needs_ray
@@ -429,3 +473,22 @@ def test_eval_sweep_on_two_processes_with_a_killed_worker_matches_serial(scene_e
     assert [u["unit"] for u in rec["units"]] == ["frames 0-19", "frames 20-39"]
     assert [u["attempts"] for u in rec["units"]] == [1, 2]
     assert not (b / ".sweep").exists()  # unit files removed once detections.json holds them
+
+
+def test_units_folder_has_one_live_owner(tmp_path):
+    import subprocess
+    import sys
+
+    from rangebench.scenes.catalog import OWNER, claim_units, units_folder
+
+    folder = tmp_path / "park" / "abc123"
+    units = claim_units(folder)
+    assert units == units_folder(folder) == tmp_path / "park" / ".abc123.units"
+    assert (units / OWNER).read_text().split() == [str(os.getpid())]
+    assert claim_units(folder) is None  # a live render owns it: another keeps its ranges to itself
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    (units / OWNER).write_text(dead.stdout)
+    (units / "frames_000000.npy").write_bytes(b"x")
+    assert claim_units(folder) == units and (units / "frames_000000.npy").exists()  # a killed render's, taken over
+    (units / OWNER).write_text(dead.stdout)
+    assert claim_units(folder, fresh=True) == units and sorted(p.name for p in units.iterdir()) == [OWNER]

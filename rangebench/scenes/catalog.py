@@ -61,8 +61,11 @@ def open_scene(name_or_path, *, size: tuple[int, int] | None = None, frames: int
     _remove_dead_partials(folder.parent)
     tmp = folder.with_name(f".{folder.name}.{os.getpid()}.partial")
     shutil.rmtree(tmp, ignore_errors=True)
+    units = claim_units(folder, fresh=force)
     try:
-        render_scene(cfg, tmp, size=size, n_frames=frames, progress=progress, workers=workers)
+        render_scene(cfg, tmp, size=size, n_frames=frames, progress=progress, workers=workers, unit_dir=units)
+        if units is not None:  # the render is complete: its kept frame ranges are no longer needed
+            shutil.rmtree(units, ignore_errors=True)
         if is_rendered(folder) and not force:
             log.info("%s: another process finished the same render first; using it", folder)
         else:
@@ -73,7 +76,56 @@ def open_scene(name_or_path, *, size: tuple[int, int] | None = None, frames: int
             os.replace(tmp, folder)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        if units is not None:
+            (units / OWNER).unlink(missing_ok=True)  # a failed render's finished ranges stay for the next one
     return ProceduralFootage(cfg, folder, rendered_now=True)
+
+
+OWNER = "owner.pid"
+
+
+def units_folder(folder: Path) -> Path:
+    """Where the frame ranges of a render of ``folder`` are kept until it is finished:
+    ``.<key>.units`` beside it, named by the footage key (not by the process), so that a
+    render killed as a whole resumes with the ranges it had finished."""
+    return folder.with_name(f".{folder.name}.units")
+
+
+def claim_units(folder: Path, fresh: bool = False) -> Path | None:
+    """The units folder of ``folder``, owned by this process (``owner.pid``); None while
+    another live process renders the same footage (this render then keeps its ranges in
+    its own temporary folder: two processes never write the same file). ``fresh``:
+    discard what an earlier render left there (``--force``)."""
+    units = units_folder(folder)
+    units.mkdir(parents=True, exist_ok=True)
+    owner = units / OWNER
+    for _ in range(2):
+        try:
+            fd = os.open(owner, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            if _alive(owner):
+                return None
+            owner.unlink(missing_ok=True)  # its render was killed: take over what it finished
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"{os.getpid()}\n")
+        if fresh:
+            for p in units.iterdir():
+                if p.name != OWNER:
+                    shutil.rmtree(p) if p.is_dir() else p.unlink()
+        return units
+    return None
+
+
+def _alive(owner: Path) -> bool:
+    """Whether the process named in an ``owner.pid`` still runs (an unreadable file counts as alive)."""
+    try:
+        os.kill(int(owner.read_text().split()[0]), 0)
+    except ProcessLookupError:
+        return False
+    except (ValueError, IndexError, OSError):
+        return True
+    return True
 
 
 def _remove_dead_partials(base: Path) -> None:

@@ -8,6 +8,7 @@ index (i, j) covers [i, i+1) x [j, j+1) in ``uv_px`` and its centre is (i+0.5, j
 
 from __future__ import annotations
 
+import json
 import logging
 import shutil
 import threading
@@ -33,6 +34,7 @@ SKY_HORIZON = np.array([204, 214, 224], np.float32)
 SKY_ZENITH = np.array([96, 140, 198], np.float32)
 BAND_ROWS = 32
 RENDER_UNIT_FRAMES = 20  # frames per unit of a sharded render (~30 s of work at 4K, 0.5 GB raw)
+KEEP_MARGIN_BYTES = 2 * 1024**3  # free disk left over when a render keeps its raw frames for resuming
 DETAIL_MAX_LEVEL = 7  # detail mip level (64 cm texels) beyond which it is averaged out
 
 
@@ -345,14 +347,17 @@ def image_flow_px(cam: CameraModel, a: CameraPose, b: CameraPose) -> np.ndarray:
 # ----------------------------------------------------------------------------- render
 
 def render_scene(cfg, folder: Path, *, size: tuple[int, int] | None = None, n_frames: int | None = None,
-                 progress: bool = True, workers=None) -> dict:
+                 progress: bool = True, workers=None, unit_dir: Path | None = None) -> dict:
     """Render a procedural scene into ``folder`` (clip.mp4, clip.tlog, camera.json,
     world.npz, scene.json last). Returns the scene.json content.
 
     With parallel ``workers`` (a ``rangebench.schedule.Workers``) frame ranges of
-    ``sequence_length`` frames are rendered by the workers into raw frame files, which
+    ``RENDER_UNIT_FRAMES`` frames are rendered by the workers into raw frame files, which
     this process encodes in frame order with the same encoder as a serial render: the
-    clip is byte-identical for any number of workers."""
+    clip is byte-identical for any number of workers. ``unit_dir``: where those files
+    are kept until the caller has the finished render (so a killed render resumes with
+    the ranges it finished, on any workers, serial included); None: in ``folder``,
+    deleted once encoded."""
     from rangebench.schedule import SERIAL
 
     workers = workers or SERIAL
@@ -367,8 +372,8 @@ def render_scene(cfg, folder: Path, *, size: tuple[int, int] | None = None, n_fr
     t_loop = time.perf_counter()
     cpu_loop = time.process_time()
     try:
-        if workers.parallel:
-            acc = _render_sharded(job, folder, workers, bar)
+        if workers.parallel or finished_units(unit_dir):
+            acc = _render_sharded(job, folder, workers, bar, unit_dir)
         else:
             acc = _render_serial(job, folder, bar)
     finally:
@@ -511,11 +516,29 @@ def _size_of(job: _RenderJob):
     return None if job.cam is job.cam_full else (job.cam.width_px, job.cam.height_px)
 
 
+def finished_units(unit_dir: Path | None) -> list[Path]:
+    """The ``.json`` records of the units finished in ``unit_dir`` (each beside its ``.npy``)."""
+    if unit_dir is None or not Path(unit_dir).is_dir():
+        return []
+    return [j for j in sorted(Path(unit_dir).glob("frames_*.json")) if j.with_suffix(".npy").exists()]
+
+
+def _unit_record(value: dict) -> dict:
+    """A unit's result as JSON (its float32 image statistics as exact floats)."""
+    return {**value, "stats": [{k: [float(x) for x in st[k]] for k in ("mean", "std")} for st in value["stats"]]}
+
+
+def _unit_value(record: dict) -> dict:
+    """Inverse of ``_unit_record``: the value the worker returned, bit for bit."""
+    return {**record, "stats": [{k: np.array(st[k], np.float32) for k in ("mean", "std")} for st in record["stats"]]}
+
+
 def render_frame_range(cfg, size, n_frames: int, start: int, stop: int, out_path: str) -> dict:
     """Worker side of a sharded render: frames ``start..stop-1`` of the render of
     ``n_frames`` frames into a raw ``(stop - start, H, W, 3)`` uint8 ``.npy`` at
-    ``out_path`` (renamed into place when complete); returns blur lengths, image
-    statistics and stage times of those frames."""
+    ``out_path`` (renamed into place when complete), then the returned blur lengths,
+    image statistics and stage times of those frames beside it (``.json``, the mark of
+    a finished unit)."""
     from rangebench.render import Renderer
 
     t0 = time.perf_counter()
@@ -540,60 +563,115 @@ def render_frame_range(cfg, size, n_frames: int, start: int, stop: int, out_path
                 acc["sensor_s"] += s
         arr.flush()
         del arr
-    return {"start": start, "stop": stop, "blur": blur, "stats": stats, "timings": acc,
-            "cpu_s": time.process_time() - cpu0, "setup_s": setup_s}
+    value = {"start": start, "stop": stop, "blur": blur, "stats": stats, "timings": acc,
+             "cpu_s": time.process_time() - cpu0, "setup_s": setup_s}
+    write_json_atomic(out_path.with_suffix(".json"), _unit_record(value))
+    return value
 
 
-def _render_sharded(job: _RenderJob, folder: Path, workers, bar) -> dict:
-    """Workers render frame ranges; this process encodes them in frame order as they arrive."""
+def _reused_units(units: list, unit_dir: Path) -> dict[int, dict]:
+    """Unit index -> value of the units a killed render of the same footage finished."""
+    done = {j.name for j in finished_units(unit_dir)}
+    out = {}
+    for k, u in enumerate(units):
+        rec = Path(u.args[-1]).with_suffix(".json")
+        if rec.name in done:
+            out[k] = _unit_value(json.loads(rec.read_text()))
+    return out
+
+
+def _room_to_keep(job: _RenderJob, unit_dir: Path) -> bool:
+    """Whether the disk holds every raw frame of the render (kept until it is finished, so
+    that a killed render resumes); says so in one line when not."""
+    need = job.n * job.cam.width_px * job.cam.height_px * 3 + sum(
+        p.stat().st_size for p in unit_dir.glob("frames_*.npy"))
+    free = shutil.disk_usage(unit_dir).free
+    if free >= need + KEEP_MARGIN_BYTES:
+        return True
+    reporting.message(f"render {job.cfg.name}: {free / 1e9:.1f} GB free in {unit_dir}, the raw frames need "
+                      f"{need / 1e9:.1f} GB: each range is deleted once encoded, so a killed render starts again")
+    return False
+
+
+def _render_sharded(job: _RenderJob, folder: Path, workers, bar, unit_dir: Path | None = None) -> dict:
+    """Workers render frame ranges; this process encodes them in frame order as they
+    arrive. Ranges finished in ``unit_dir`` by an earlier, killed render are reused."""
     from rangebench.schedule import run_units
 
-    unit_dir = folder / ".units"
+    keep = unit_dir is not None
+    unit_dir = Path(unit_dir) if keep else folder / ".units"
+    unit_dir.mkdir(parents=True, exist_ok=True)
     units = render_units(job, unit_dir)
+    done = _reused_units(units, unit_dir)
+    keep = keep and _room_to_keep(job, unit_dir)
     acc = _new_acc()
     acc["worker_cpu_s"] = 0.0
-    t = acc["timings"]
-    done: dict[int, object] = {}
-    state = {"next": 0}
+    acc["units_reused"] = len(done)
+    todo = [u for k, u in enumerate(units) if k not in done]
+    bar.skip(sum(units[k].n_frames for k in done))
+    values = dict(done)
     # the world this process needs for scene.json is generated while the workers render
     side = threading.Thread(target=lambda: (job.world, job.sensor), daemon=True)
-    side.start()
+    if workers.parallel:
+        side.start()
     order = {u.key: k for k, u in enumerate(units)}
     with job.writer(folder / "clip.mp4") as vw:
-        def encode_ready():
-            while state["next"] in done:
-                k = state["next"]
-                done.pop(k)
-                path = Path(units[k].args[-1])
-                te = time.perf_counter()
-                frames = np.load(path, mmap_mode="r")
-                for f in frames:
-                    vw.write(np.asarray(f))
-                del frames
-                t["encode_s"] += time.perf_counter() - te
-                path.unlink()
-                state["next"] = k + 1
+        encoder = _InOrderEncoder(vw, units, done, keep, acc["timings"])
+        encoder.encode_ready()
 
         def on_done(r):
-            v = r.value
-            for name in ("ground_s", "objects_s", "sensor_s"):
-                t[name] += v["timings"][name]
-            acc["worker_cpu_s"] += v["cpu_s"]
-            acc["units"].append({**r.timing(), "setup_s": round(v["setup_s"], 3)})
-            done[order[r.key]] = v
+            _add_unit_timings(acc, r)
+            values[order[r.key]] = r.value
+            encoder.done[order[r.key]] = r.value
             bar.update(description=f"render {job.cfg.name} {job.cam.width_px}x{job.cam.height_px} "
-                                   f"({len(acc['units'])}/{len(units)} units)")
+                                   f"({len(values)}/{len(units)} units)")
             bar.advance(r.n_frames)
-            encode_ready()
+            encoder.encode_ready()
 
-        results = run_units(units, workers, on_done=on_done, running_dir=unit_dir / "running")
-    side.join()
-    for r in results:  # unit order: the same lists as a serial render
-        acc["blur"].extend(r.value["blur"])
-        acc["stats"].extend(r.value["stats"])
+        run_units(todo, workers, on_done=on_done, running_dir=unit_dir / "running")
+    if workers.parallel:
+        side.join()
+    for k in range(len(units)):  # unit order: the same lists as a serial render
+        acc["blur"].extend(values[k]["blur"])
+        acc["stats"].extend(values[k]["stats"])
     acc["units"].sort(key=lambda row: order[row["unit"]])
-    shutil.rmtree(unit_dir, ignore_errors=True)
+    if not keep:
+        shutil.rmtree(unit_dir, ignore_errors=True)
     return acc
+
+
+def _add_unit_timings(acc: dict, r) -> None:
+    v = r.value
+    for name in ("ground_s", "objects_s", "sensor_s"):
+        acc["timings"][name] += v["timings"][name]
+    acc["worker_cpu_s"] += v["cpu_s"]
+    acc["units"].append({**r.timing(), "setup_s": round(v["setup_s"], 3)})
+
+
+class _InOrderEncoder:
+    """Feeds finished units' frames to the one encoder in frame order (``done``: unit
+    index -> value, filled as units finish); a unit's files are deleted once encoded
+    unless ``keep``."""
+
+    def __init__(self, vw, units: list, done: dict, keep: bool, timings: dict):
+        self.vw, self.units, self.keep, self.timings = vw, units, keep, timings
+        self.done = dict(done)
+        self.next = 0
+
+    def encode_ready(self) -> None:
+        while self.next in self.done:
+            self.done.pop(self.next)
+            path = Path(self.units[self.next].args[-1])
+            te = time.perf_counter()
+            frames = np.load(path, mmap_mode="r")
+            for f in frames:
+                self.vw.write(np.asarray(f))
+            del frames
+            self.timings["encode_s"] += time.perf_counter() - te
+            if not self.keep:
+                path.unlink()
+                path.with_suffix(".json").unlink(missing_ok=True)
+            self.next += 1
 
 
 def _write_scene_files(job: _RenderJob, folder: Path) -> None:
@@ -631,6 +709,8 @@ def _scene_meta(job: _RenderJob, acc: dict, loop_s: float, loop_cpu_s: float, to
           "cpu_s_per_frame": round(loop_cpu_s / n, 3), "workers": workers.describe()}
     if acc["units"]:
         tm["units"] = acc["units"]
+    if "units_reused" in acc:  # ranges an earlier, killed render had finished
+        tm["units_reused"] = acc["units_reused"]
     return {
         "name": cfg.name, "kind": "procedural", "world": pc.world, "renderer_version": RENDERER_VERSION,
         "width_px": cam.width_px, "height_px": cam.height_px, "fps": cfg.fps, "n_frames": n,
