@@ -52,7 +52,8 @@ class DetectorConfig:
     and ONNX always run f32. ``threads``: torch CPU threads; ``None`` takes ``OMP_NUM_THREADS``
     when the user set it, else 1 (ultralytics' own default, and on a shared CPU two
     OpenMP threads were 5-15x slower than one here); OpenVINO and ONNX Runtime manage
-    their own threads. ``trust_model_code``: load a ``.pt`` even when it needs code to
+    their own threads. ``device``: the torch backend's ``cpu``, ``cuda`` or ``cuda:N``
+    (``detect.device``). ``trust_model_code``: load a ``.pt`` even when it needs code to
     unpickle (refused otherwise; ``detect/weights.py``).
     """
 
@@ -289,7 +290,7 @@ class PoseDetector:
         import torch
 
         with torch.inference_mode():
-            return self._backend(torch.from_numpy(x))
+            return self._backend(torch.from_numpy(x).to(self._backend.device))  # cuda:N for --device
 
     def postprocess(self, raw, batch: PreparedBatch, clip_keypoints: bool = True) -> list[PoseDetections]:
         """NMS and scaling back to each image's pixels. Boxes are clipped to the image;
