@@ -15,6 +15,7 @@ by the other processes' load: the load average at the start and end is printed w
 
     python scripts/bench_scale.py                        # 960x540, 2 sequences x 30 frames
     python scripts/bench_scale.py --size 640x360 --modes serial,workers2 --json
+    python scripts/bench_scale.py --device cuda          # eval's sweep on the GPUs (torch), one per worker
 """
 
 from __future__ import annotations
@@ -100,7 +101,8 @@ def run_mode(mode: str, a, root: Path) -> dict:
                               "worker_setup_s": setup(t.get("units", [])), "finalize_s": t.get("finalize_s")}
     out["ground_truth_sha256"] = sha(run / "ground_truth.json")
 
-    res, wall = cli(["eval", "--run", str(run), "--bins", "10m", "--no-rerun", "--no-cache", *extra], env)
+    dev = [] if a.device == "cpu" else ["--backend", "torch", "--device", a.device]  # the GPU sweep: torch only
+    res, wall = cli(["eval", "--run", str(run), "--bins", "10m", "--no-rerun", "--no-cache", *dev, *extra], env)
     t = res["timings"]
     man = json.loads((run / "eval_manifest.json").read_text())
     units = (man.get("sweep_scale_out") or {}).get("units", [])
@@ -120,6 +122,8 @@ def main() -> None:
     p.add_argument("--body", default="mannequin")
     p.add_argument("--modes", default="serial,workers2,ray")
     p.add_argument("--out", default="/tmp/rangebench_bench_scale")
+    p.add_argument("--device", default="cpu", help="eval's detector: cpu (OpenVINO) or cuda / cuda:N (torch; "
+                                                   "with --workers one GPU per worker)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args()
     modes = [m for m in a.modes.split(",") if m]
@@ -145,13 +149,14 @@ def main() -> None:
                                                                  "detections_sha256")}
     doc = {"cpu": cpu_name(), "cores": os.cpu_count(), "loadavg_start": [round(x, 2) for x in load0],
            "loadavg_end": [round(x, 2) for x in load1], "size": a.size, "sequences": a.sequences,
-           "sequence_length": a.sequence_length, "body": a.body, "results": results, "identical": identical,
+           "sequence_length": a.sequence_length, "body": a.body, "eval_device": a.device, "results": results,
+           "identical": identical,
            "note": "wall clock on a machine shared with other processes (see loadavg): ratios are of this run only"}
     if a.json:
         print(json.dumps(doc))
         return
     print(f"{doc['cpu']}, {doc['cores']} cores, load average {load0[0]:.1f} -> {load1[0]:.1f} (shared machine)")
-    print(f"{a.size}, {a.sequences} x {a.sequence_length} frames, body {a.body}")
+    print(f"{a.size}, {a.sequences} x {a.sequence_length} frames, body {a.body}, eval on {a.device}")
     print(f"{'stage':<8}{'mode':<10}{'wall s':>9}{'stage s':>9}{'frames/s':>10}{'speed-up':>10}"
           f"{'s/frame/worker':>16}{'setup s':>9}")
     for st in ("render", "place", "eval"):

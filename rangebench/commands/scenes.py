@@ -62,7 +62,8 @@ def render_cmd(name: str = typer.Argument(..., help="Scene name (scenes/NAME.yam
     from rangebench.runio import disk_full_is_one_line
     from rangebench.scenes.footage import footage_root
 
-    with disk_full_is_one_line(out or footage_root(), resumes=False):
+    # a sharded render keeps its finished frame ranges (docs/scale-out.md); a serial one starts again
+    with disk_full_is_one_line(out or footage_root(), resumes=workers > 1 or ray is not None):
         foot = open_scene(cfg, size=wh, frames=frames, force=force, root=out, progress=True,
                           workers=workers_from_cli(workers, ray))
     res = foot.info()
