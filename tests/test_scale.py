@@ -316,8 +316,11 @@ def test_killed_render_resumes_with_its_finished_ranges_and_is_byte_identical(sc
     t0 = time.monotonic()
     while not procedural.finished_units(units) and proc.poll() is None and time.monotonic() - t0 < 300:
         time.sleep(0.005)
-    os.killpg(proc.pid, signal.SIGSTOP)
-    os.killpg(proc.pid, signal.SIGKILL)
+    try:
+        os.killpg(proc.pid, signal.SIGSTOP)
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:  # it ended by itself: the assert below shows why
+        pass
     proc.wait(30)
     kept = [int(j.stem.split("_")[1]) for j in procedural.finished_units(units)]  # first frames of the ranges
     n_kept = len(kept)
@@ -492,3 +495,27 @@ def test_units_folder_has_one_live_owner(tmp_path):
     assert claim_units(folder) == units and (units / "frames_000000.npy").exists()  # a killed render's, taken over
     (units / OWNER).write_text(dead.stdout)
     assert claim_units(folder, fresh=True) == units and sorted(p.name for p in units.iterdir()) == [OWNER]
+
+
+def test_a_render_without_disk_room_for_its_frames_says_so_and_does_not_keep_them(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from rangebench import progress
+    from rangebench.scenes import procedural
+
+    job = SimpleNamespace(n=40, cam=SimpleNamespace(width_px=640, height_px=360), cfg=SimpleNamespace(name="scalepark"))
+    assert procedural._room_to_keep(job, tmp_path)  # 27.6 MB of raw frames
+    said = []
+
+    class Notes(progress.Reporter):
+        def message(self, text):
+            said.append(text)
+
+    old = progress.configure(Notes())
+    try:
+        monkeypatch.setattr(procedural, "KEEP_MARGIN_BYTES", 1 << 62)
+        assert not procedural._room_to_keep(job, tmp_path)
+    finally:
+        progress.configure(old)
+    assert len(said) == 1 and said[0].startswith("render scalepark: ") and said[0].endswith(
+        "the raw frames need 0.03 GB: each range is deleted once encoded, so a killed render starts again")

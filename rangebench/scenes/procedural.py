@@ -588,8 +588,8 @@ def _room_to_keep(job: _RenderJob, unit_dir: Path) -> bool:
     free = shutil.disk_usage(unit_dir).free
     if free >= need + KEEP_MARGIN_BYTES:
         return True
-    reporting.message(f"render {job.cfg.name}: {free / 1e9:.1f} GB free in {unit_dir}, the raw frames need "
-                      f"{need / 1e9:.1f} GB: each range is deleted once encoded, so a killed render starts again")
+    reporting.message(f"render {job.cfg.name}: {free / 1e9:.2f} GB free in {unit_dir}, the raw frames need "
+                      f"{need / 1e9:.2f} GB: each range is deleted once encoded, so a killed render starts again")
     return False
 
 
