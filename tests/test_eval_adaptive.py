@@ -97,3 +97,21 @@ def test_replay_adaptive_lays_tiles_out_from_the_live_pose(tmp_path):
     ents = {k.lstrip("/"): v for k, v in read_entities(rrd).items()}
     assert ents["world/camera/image/tiles"]["rows"] == 4
     assert ents["world/camera/image/tiles/not_swept"]["rows"] == 4
+
+
+def test_eval_adaptive_on_worker_processes_matches_serial(runs):
+    """Workers lay out their own frames from the run's poses: the same detections, byte for byte."""
+    out = {}
+    for name, extra in (("serial", []), ("w2", ["--workers", "2"])):
+        run = runs / f"range_{name}"
+        shutil.copytree(runs / "posed", run, ignore=shutil.ignore_patterns("detections.json", "eval_manifest.json",
+                                                                            "metrics.*", "figure.png", "tracks.json"))
+        r = run_cli("eval", "--run", run, "--bins", BINS, "--tiling", "adaptive", "--adaptive-goal", "range",
+                    "--no-rerun", "--no-intent", "--json", *extra, timeout=900)
+        assert r.returncode == 0, r.stderr
+        out[name] = json.loads(r.stdout)
+        out[name + "_dets"] = (run / "detections.json").read_bytes()
+    assert out["serial_dets"] == out["w2_dets"] and json.loads(out["w2_dets"])
+    assert all(":b" in d["provenance"] or d["provenance"] == "full" for d in json.loads(out["w2_dets"]))
+    t = out["w2"]["tiling"]
+    assert t["frames_adaptive"] == 4 and t["config"]["goal"] == "range"

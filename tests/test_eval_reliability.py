@@ -82,9 +82,9 @@ def test_killed_after_a_unit_resumes_with_the_same_bytes(reference, tmp_path, mo
 
     real_sweep = detect.sweep_video
 
-    def counting(detector, path, tiles, *, frames, progress):
+    def counting(detector, path, tiles, *, frames, progress, layouts=None):
         swept.extend(frames)
-        yield from real_sweep(detector, path, tiles, frames=frames, progress=progress)
+        yield from real_sweep(detector, path, tiles, frames=frames, progress=progress, layouts=layouts)
 
     monkeypatch.setattr(detect, "sweep_video", counting)
     pipeline.run_eval(_opts(run))

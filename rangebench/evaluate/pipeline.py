@@ -165,26 +165,6 @@ def _tiler(run: RunFolder, det_cfg, tile_cfg, tiling):
                      warn=progress.message)
 
 
-def _sweep(run: RunFolder, det_cfg, tile_cfg, frames: list[int], show_progress: bool,
-           tiler=None) -> dict[int, PoseDetections]:
-    """Run the tiled sweep over the evaluated frames of every clip (``tiler``: adaptive
-    layouts per frame, ``detect.adaptive``)."""
-    from rangebench.detect import load_sweep_detector, sweep_video
-
-    detector = load_sweep_detector(det_cfg, tile_cfg, [c.path for c in run.clips])
-    out: dict[int, PoseDetections] = {}
-    for clip in run.clips:
-        local = [f - clip.frame_offset for f in frames if clip.frame_offset <= f < clip.frame_offset + clip.n_frames]
-        layouts = None if tiler is None else (lambda i, off=clip.frame_offset: tiler.layout(off + int(i)))
-        if local:
-            for i, dets in sweep_video(detector, clip.path, tile_cfg, frames=local, progress=show_progress,
-                                       layouts=layouts):
-                out[clip.frame_offset + int(i)] = dets
-    for f in frames:
-        out.setdefault(f, PoseDetections.empty())
-    return out
-
-
 # ----------------------------------------------------------------------------- intent
 
 def _load_intent(opts: EvalOptions):
@@ -410,9 +390,9 @@ def run_eval(opts: EvalOptions) -> dict:
 
 def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], key: dict, tiler=None):
     """The tiled sweep of the evaluated frames (``tiler``: adaptive layouts), on parallel
-    workers when given (``evaluate.shard``), serially in the same unit files (a killed
-    eval resumes; adaptive layouts sweep in one pass without them); returns
-    (detections, per-unit timings or None)."""
+    workers when given (``evaluate.shard``; each lays out its own frames), serially in
+    the same unit files (a killed eval resumes); returns (detections, per-unit timings
+    or None)."""
     from rangebench.evaluate.shard import cached_detector, sweep_serial, sweep_sharded
 
     exported = None
@@ -421,17 +401,13 @@ def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: 
 
         exported = str(int8_model(det_cfg, [c.path for c in run.clips], tile_cfg)[0])
     if opts.workers is not None and opts.workers.parallel:
-        if tiler is not None:
-            raise RangebenchError("--tiling adaptive runs in one process for now; leave out --workers")
         from dataclasses import replace
 
         # a model that does not load is one line before any unit runs (on the CPU: the GPUs may be the cluster's)
         cached_detector(replace(det_cfg, device="cpu"), exported)
-        return sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress)
-    if tiler is not None:
-        return _sweep(run, det_cfg, tile_cfg, frames, opts.progress, tiler), None
+        return sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress, opts.tiling)
     cached_detector(det_cfg, exported)
-    return sweep_serial(run, det_cfg, tile_cfg, frames, key, opts.progress), None
+    return sweep_serial(run, det_cfg, tile_cfg, frames, key, opts.progress, tiler), None
 
 
 class _Clock:

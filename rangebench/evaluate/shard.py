@@ -73,11 +73,35 @@ def cached_detector(det_cfg, exported: str | None = None):
     return _detector["detector"]
 
 
+_tilers: dict = {}
+
+
+def run_layouts(run_path: str, det_cfg, tile_cfg, tiling, frame_offset: int):
+    """``layouts(local_frame)`` of the adaptive tiling ``tiling`` (an
+    ``AdaptiveConfig``) for one clip of the run at ``run_path``. The tiler (camera,
+    poses, reliable band) is built once per process; a layout is a pure function of the
+    frame's pose, so every worker lays a frame out alike. A frame without a pose falls
+    back to the uniform grid silently here: the eval process warns about it."""
+    k = (run_path, repr(det_cfg), repr(tile_cfg), repr(tiling))
+    if k not in _tilers:
+        from rangebench.detect.adaptive import tiler_for
+        from rangebench.detect.backend import resolve_model
+        from rangebench.runfolder import load_run
+
+        run = load_run(run_path)
+        _tilers.clear()
+        _tilers[k] = tiler_for(resolve_model(det_cfg.model), det_cfg.imgsz, run.camera, run.poses, tiling, tile_cfg,
+                               warn=lambda _msg: None)
+    tiler = _tilers[k]
+    return lambda i: tiler.layout(frame_offset + int(i))
+
+
 def sweep_frame_range(det_cfg, tile_cfg, clip_path: str, local_frames: list[int], frame_offset: int,
-                      exported: str | None, out_path: str) -> dict:
+                      exported: str | None, layout_src: tuple | None, out_path: str) -> dict:
     """Worker side: sweep ``local_frames`` of one clip (its own decode, its own detector,
     the worker's thread count) and store their detections under global frame indices.
-    ``exported``: the INT8 model that ``sweep_sharded`` quantised for ``precision="int8"``."""
+    ``exported``: the INT8 model that ``sweep_sharded`` quantised for ``precision="int8"``;
+    ``layout_src``: ``(run_path, AdaptiveConfig)`` for adaptive tiling (``run_layouts``)."""
     from rangebench.detect import sweep_video
     from rangebench.schedule import worker_threads
 
@@ -86,10 +110,12 @@ def sweep_frame_range(det_cfg, tile_cfg, clip_path: str, local_frames: list[int]
     det_cfg = worker_detector_device(det_cfg)
     t0 = time.perf_counter()
     detector = cached_detector(det_cfg, exported)
+    layouts = None if layout_src is None else run_layouts(layout_src[0], det_cfg, tile_cfg, layout_src[1],
+                                                          frame_offset)
     setup_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    out = {frame_offset + int(i): d for i, d in sweep_video(detector, clip_path, tile_cfg,
-                                                            frames=local_frames, progress=False)}
+    out = {frame_offset + int(i): d for i, d in sweep_video(detector, clip_path, tile_cfg, frames=local_frames,
+                                                            progress=False, layouts=layouts)}
     for f in local_frames:
         out.setdefault(frame_offset + int(f), PoseDetections.empty())
     save_detections(Path(out_path), out)
@@ -113,8 +139,10 @@ def _key_dir(run_path: Path, key: dict) -> Path:
     return run_path / SWEEP_DIR / digest
 
 
-def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path, exported: str | None = None) -> list:
-    """``schedule.Unit`` s of ``SWEEP_UNIT_FRAMES`` evaluated frames within one clip each."""
+def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path, exported: str | None = None,
+                tiling=None) -> list:
+    """``schedule.Unit`` s of ``SWEEP_UNIT_FRAMES`` evaluated frames within one clip each
+    (``tiling``: an ``AdaptiveConfig``, or None for the uniform grid)."""
     from rangebench.schedule import Unit
 
     units = []
@@ -125,13 +153,16 @@ def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path, expor
             g0, g1 = chunk[0] + clip.frame_offset, chunk[-1] + clip.frame_offset
             units.append(Unit(f"frames {g0}-{g1}", sweep_frame_range,
                               (det_cfg, tile_cfg, str(clip.path), chunk, clip.frame_offset, exported,
+                               None if tiling is None else (str(run.path), tiling),
                                str(unit_dir / f"frames_{g0:07d}.npz")), len(chunk)))
     return units
 
 
-def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers, show_progress: bool):
-    """Sweep ``frames`` of ``run`` on ``workers``; returns (detections by frame, the
-    manifest's scale-out record: workers, per-unit timings, units reused)."""
+def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers, show_progress: bool,
+                  tiling=None):
+    """Sweep ``frames`` of ``run`` on ``workers`` (``tiling``: adaptive layouts, each
+    worker laying out its own frames); returns (detections by frame, the manifest's
+    scale-out record: workers, per-unit timings, units reused)."""
     from rangebench import progress
     from rangebench.schedule import run_units
 
@@ -143,7 +174,7 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
         from rangebench.detect.int8 import int8_model
 
         exported = str(int8_model(det_cfg, [c.path for c in run.clips], tile_cfg)[0])
-    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir, exported)
+    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir, exported, tiling)
     todo = [u for u in units if not Path(u.args[-1]).exists()]
     label = f"sweep on {workers.label()}"
     with progress.task(f"{label} (0/{len(todo)} units)", total=len(frames), enabled=show_progress) as bar:
@@ -168,11 +199,12 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
     return dets, record
 
 
-def sweep_serial(run, det_cfg, tile_cfg, frames: list[int], key: dict, show_progress: bool):
+def sweep_serial(run, det_cfg, tile_cfg, frames: list[int], key: dict, show_progress: bool, tiler=None):
     """The sweep in this process with the unit files of ``sweep_sharded``, so that a
     killed serial eval resumes too: one decode pass and one progress bar per clip over
     the frames of the unfinished units; a unit's file is written as soon as the pass has
-    gone beyond its last frame. Returns detections by frame."""
+    gone beyond its last frame. ``tiler``: adaptive layouts (``detect.adaptive``).
+    Returns detections by frame."""
     from rangebench.detect import sweep_video
 
     unit_dir = _key_dir(run.path, key)
@@ -193,7 +225,9 @@ def sweep_serial(run, det_cfg, tile_cfg, frames: list[int], key: dict, show_prog
             save_detections(Path(unit.args[-1]), acc)
 
         local = [f for u in mine for f in u.args[3]]
-        for i, d in sweep_video(cached_detector(det_cfg), clip.path, tile_cfg, frames=local, progress=show_progress):
+        layouts = None if tiler is None else (lambda i, off=clip.frame_offset: tiler.layout(off + int(i)))
+        for i, d in sweep_video(cached_detector(det_cfg), clip.path, tile_cfg, frames=local, progress=show_progress,
+                                layouts=layouts):
             while int(i) > unit.args[3][-1]:
                 flush()
                 unit, acc = next(pending), {}
