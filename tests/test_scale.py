@@ -12,6 +12,7 @@ import signal
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -498,8 +499,6 @@ def test_units_folder_has_one_live_owner(tmp_path):
 
 
 def test_a_render_without_disk_room_for_its_frames_says_so_and_does_not_keep_them(tmp_path, monkeypatch):
-    from types import SimpleNamespace
-
     from rangebench import progress
     from rangebench.scenes import procedural
 
@@ -519,3 +518,24 @@ def test_a_render_without_disk_room_for_its_frames_says_so_and_does_not_keep_the
         progress.configure(old)
     assert len(said) == 1 and said[0].startswith("render scalepark: ") and said[0].endswith(
         "the raw frames need 0.03 GB: each range is deleted once encoded, so a killed render starts again")
+
+
+def test_kept_ranges_are_reused_only_for_the_same_unit_size(tmp_path, monkeypatch):
+    import json
+
+    import numpy as np
+
+    from rangebench.scenes import procedural
+
+    cam = object()
+    job = SimpleNamespace(n=40, cfg=None, cam=cam, cam_full=cam)
+    stats = {"mean": np.array([1.5, 2.25, 3.125], np.float32), "std": np.array([0.1, 0.2, 0.3], np.float32)}
+    value = {"start": 0, "stop": 20, "blur": [0.5] * 20, "stats": [stats], "timings": {}, "cpu_s": 1.0, "setup_s": 0.0}
+    np.save(tmp_path / "frames_000000.npy", np.zeros((20, 2, 2, 3), np.uint8))
+    (tmp_path / "frames_000000.json").write_text(json.dumps(procedural._unit_record(value)))
+    reused = procedural._reused_units(procedural.render_units(job, tmp_path), tmp_path)
+    assert list(reused) == [0] and reused[0]["blur"] == value["blur"]
+    assert all(np.array_equal(reused[0]["stats"][0][k], stats[k]) and reused[0]["stats"][0][k].dtype == np.float32
+               for k in ("mean", "std"))
+    monkeypatch.setattr(procedural, "RENDER_UNIT_FRAMES", 10)
+    assert procedural._reused_units(procedural.render_units(job, tmp_path), tmp_path) == {}  # frames 0-9 now

@@ -576,7 +576,9 @@ def _reused_units(units: list, unit_dir: Path) -> dict[int, dict]:
     for k, u in enumerate(units):
         rec = Path(u.args[-1]).with_suffix(".json")
         if rec.name in done:
-            out[k] = _unit_value(json.loads(rec.read_text()))
+            value = _unit_value(json.loads(rec.read_text()))
+            if (value["start"], value["stop"]) == u.args[3:5]:  # not a range of another unit size
+                out[k] = value
     return out
 
 
@@ -601,6 +603,7 @@ def _render_sharded(job: _RenderJob, folder: Path, workers, bar, unit_dir: Path 
     keep = unit_dir is not None
     unit_dir = Path(unit_dir) if keep else folder / ".units"
     unit_dir.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(unit_dir / "running", ignore_errors=True)  # a killed render's pid markers
     units = render_units(job, unit_dir)
     done = _reused_units(units, unit_dir)
     keep = keep and _room_to_keep(job, unit_dir)
