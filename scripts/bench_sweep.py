@@ -14,12 +14,16 @@ full-frame pass so that every method sees exactly the same 32 tiles of a 4K fram
       them: on the synthetic frames with a stated pose (14 m up, 22 deg down, the park
       camera) and on frames of the rendered park footage with their real poses.
 
+``--int8`` adds the INT8 OpenVINO model (calibrated on the bench's frames) to (a) and
+(e), and the adaptive speed goal on the synthetic frames beside SAHI; ``--f32`` runs
+OpenVINO at f32, what a CPU without bf16 runs (the INT8 model's other layers too).
+
 Frames: a real person photo (ultralytics' bus.jpg) pasted at several sizes and across
 tile borders onto a textured 4K background. SAHI is installed for this script only
 (``pip install --target .cache/bench-sahi --no-deps sahi shapely fire termcolor tqdm``; it is
 not a project dependency); without it (b) is skipped and said so.
 
-    .venv/bin/python scripts/bench_sweep.py --frames 3 --backends torch,openvino [--json]
+    .venv/bin/python scripts/bench_sweep.py --frames 3 --backends torch,openvino [--json] [--int8] [--f32]
     .venv/bin/python scripts/bench_sweep.py --frames 2 --backends openvino --adaptive-only --park-frames 4 \
         --park-run runs/park_seed0
 """
@@ -260,6 +264,33 @@ def adaptive_bench(det, video: Path, n_synth: int, park_frames: int, reps: int, 
     return out
 
 
+def _int8_detector(a, video: Path, prec: str):
+    """The INT8 OpenVINO detector, calibrated on the bench video's own frames (``detect.int8``)."""
+    from rangebench.detect.int8 import load_int8_detector
+
+    return load_int8_detector(DetectorConfig(backend="openvino", batch=a.batch, precision="int8"), [video],
+                              TileConfig(tile_px=640, overlap_px=128, full_frame=False))
+
+
+def _add_int8_methods(a, methods: dict, dets: dict, video: Path, tile, n: int, prec: str) -> None:
+    """(a) with INT8: the uniform sweep on the INT8 model, and the adaptive speed goal (the
+    synthetic frames' stated pose, eval's full-frame rule) on the f32/bf16 and INT8 models."""
+    from rangebench import camera as geo
+    from rangebench.detect.adaptive import AdaptiveConfig, tiler_for
+
+    dets["openvino-int8"] = _int8_detector(a, video, prec)
+    methods["ours:openvino-int8"] = lambda: [x for _, x in sweep_video(dets["openvino-int8"], video, tile,
+                                                                       progress=False)]
+    cam = geo.intrinsics(*_video_size(video), dfov_deg=SYNTH_POSE["dfov_deg"])
+    pose = geo.camera_pose(SYNTH_POSE["position_m"], pitch_rad=np.radians(SYNTH_POSE["pitch_deg"]))
+    full = TileConfig()  # eval's tiles: the full-frame pass where the layout needs it
+    for name in ("openvino", "openvino-int8"):
+        d = dets[name]
+        t = tiler_for(d.weights_path, d.cfg.imgsz, cam, [pose] * n, AdaptiveConfig(goal="speed"), full)
+        methods[f"adaptive-speed:{name}"] = (lambda d, t: lambda: [
+            x for _, x in sweep_video(d, video, full, progress=False, layouts=t.layout)])(d, t)
+
+
 def _video_size(path: Path) -> tuple[int, int]:
     from rangebench.video import probe
 
@@ -285,6 +316,12 @@ def main(argv=None) -> int:
     ap.add_argument("--park-frames", type=int, default=2, help="park frames for (e); 0: none")
     ap.add_argument("--park-run", type=Path, help="park run folder for (e) (read only; default: the rendered "
                                                    "park footage)")
+    ap.add_argument("--int8", action="store_true",
+                    help="also the INT8 OpenVINO model (calibrated on the bench's own frames): uniform sweep and "
+                         "adaptive speed goal beside SAHI in (a)-(d), and every layout of (e)")
+    ap.add_argument("--f32", action="store_true",
+                    help="OpenVINO at f32 (INFERENCE_PRECISION_HINT): what a CPU without bf16 runs; the INT8 "
+                         "model's non-quantised layers too")
     a = ap.parse_args(argv)
     import os
 
@@ -303,10 +340,15 @@ def main(argv=None) -> int:
     with VideoWriter(video, 30, w, h, crf=18) as vw:
         for f in frames:
             vw.write(f)
+    prec = "f32" if a.f32 else "auto"
+    res["openvino_precision"] = prec
     if a.adaptive_only:
         be = a.backends.split(",")[-1]
-        res["adaptive"] = {be: adaptive_bench(load_detector(DetectorConfig(backend=be, batch=a.batch)), video, n,
-                                              a.park_frames, a.reps, a.park_run)}
+        cfg = DetectorConfig(backend=be, batch=a.batch, precision=prec if be == "openvino" else "auto")
+        res["adaptive"] = {be: adaptive_bench(load_detector(cfg), video, n, a.park_frames, a.reps, a.park_run)}
+        if a.int8 and be == "openvino":
+            res["adaptive"]["openvino-int8"] = adaptive_bench(_int8_detector(a, video, prec), video, n,
+                                                              a.park_frames, a.reps, a.park_run)
         res["load_avg_end"] = os.getloadavg()
         td.cleanup()
         text = json.dumps(res, indent=None if a.json else 2, default=float)
@@ -319,7 +361,7 @@ def main(argv=None) -> int:
     dets: dict = {}
     backends = a.backends.split(",")
     for be in backends:
-        det = load_detector(DetectorConfig(backend=be, batch=a.batch))
+        det = load_detector(DetectorConfig(backend=be, batch=a.batch, precision=prec if be == "openvino" else "auto"))
         dets[be] = det
         methods[f"ours:{be}"] = (lambda d: lambda: [x for _, x in sweep_video(d, video, tile, progress=False)])(det)
         pix = det.to_float(det.prepare(tiles).pixels)  # ultralytics' input, converted beforehand (not timed)
@@ -327,6 +369,8 @@ def main(argv=None) -> int:
             methods[f"bare:{be}:b{b}"] = (lambda d, b: lambda: [d.forward_float(pix_[i:i + b])
                                                                 for pix_ in (pix,)
                                                                 for i in range(0, len(pix_), b)])(det, b)
+    if a.int8 and "openvino" in dets:
+        _add_int8_methods(a, methods, dets, video, tile, n, prec)
     weights = next(iter(dets.values())).weights_path
     ref_det = dets.get("torch", next(iter(dets.values())))
     if not a.no_naive:
@@ -368,6 +412,10 @@ def main(argv=None) -> int:
         for k in best:
             if k.startswith(("sahi:", "naive:")):
                 ratios[f"ours:{be} speed-up vs {k}"] = round(best[k] / best[f"ours:{be}"], 2)
+    for mine in (k for k in best if k.startswith(("ours:openvino-int8", "adaptive-"))):
+        for k in best:
+            if k.startswith("sahi:"):
+                ratios[f"{mine} speed-up vs {k}"] = round(best[k] / best[mine], 2)
     res["ratios"] = ratios
     agree = {}
     ref_name = "ours:torch" if "ours:torch" in outputs else f"ours:{backends[0]}"
