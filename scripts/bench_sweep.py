@@ -206,7 +206,8 @@ def _park_case(park_run: Path | None, n: int):
                 {"run": str(park_run), "clip": clip.path.name, "frames": idx,
                  "altitude_m": [round(float(run.poses[clip.frame_offset + i].position_m[2]), 2) for i in idx]})
     from rangebench.scenes import load_scene_config
-    from rangebench.scenes.footage import ProceduralFootage, footage_root, is_rendered
+    from rangebench.scenes.catalog import is_rendered
+    from rangebench.scenes.footage import ProceduralFootage, footage_root
 
     cfg = load_scene_config("park")
     done = [ProceduralFootage(cfg, p) for p in sorted((footage_root() / "park").glob("*")) if is_rendered(p)]

@@ -75,7 +75,7 @@ def main(argv=None) -> None:
     args = _parse(argv)
     from rangebench.commands._common import parse_size
     from rangebench.scenes import load_scene_config
-    from rangebench.scenes.footage import is_rendered, scene_folder
+    from rangebench.scenes.catalog import is_rendered, scene_folder
 
     scfg = load_scene_config(args.scene)
     if scfg.kind != "procedural" or scfg.procedural is None or "resort" in scfg.name:
