@@ -103,7 +103,7 @@ def test_goals_spend_as_told():
     uni = uniform_layout(*size, tc, 640).cost(640, size, tc.full_frame_imgsz)
     for (_, _, fast), (_, _, far) in zip(_layouts("speed"), _layouts("range")):
         assert fast.cost(640, size, 1280) < uni  # far rows dropped, near rows downsampled
-        assert far.cost(640, size, 1280) <= 1.25 * uni + 1e-9
+        assert far.cost(640, size, 1280) <= AdaptiveConfig().budget_ratio * uni + 1e-9
         assert fast.tile_scale.max() <= 1.0 < far.tile_scale.max()
         reach = lambda lay: max(b.range_max_m for b in lay.bands)  # noqa: E731
         assert reach(far) > reach(fast)

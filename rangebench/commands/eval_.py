@@ -180,7 +180,7 @@ def register(app: typer.Typer) -> None:
                                                                "camera pose; docs/eval.md)."),
         adaptive_goal: str = typer.Option("speed", "--adaptive-goal",
                                           help="With --tiling adaptive: speed (uniform's range, least compute) | "
-                                               "range (furthest range at <= 1.25x uniform's compute)."),
+                                               "range (furthest range at <= 1.2x uniform's model input area, ~1.25x its time)."),
         max_range_m: float = typer.Option(None, "--max-range-m", help="With --tiling adaptive: rows whose ground "
                                                                       "lies beyond this slant range are not swept."),
         precision: str = typer.Option(D.precision, "--precision",
