@@ -50,7 +50,7 @@ def sha(path: Path) -> str:
 
 def cli(args: list[str], env: dict) -> tuple[dict, float]:
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "rangebench.cli", *args, "--json"], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "rangebench.commands.cli", *args, "--json"], capture_output=True, text=True,
                        env=env)
     wall = time.perf_counter() - t0
     if r.returncode != 0:

@@ -20,5 +20,5 @@ def run_cli(*args, cwd=None, env=None, timeout=600):
     """Run the real `rangebench` console entry point in a subprocess."""
     e = dict(os.environ)
     e.update(env or {})
-    return subprocess.run([sys.executable, "-m", "rangebench.cli", *map(str, args)], cwd=cwd or ROOT,
+    return subprocess.run([sys.executable, "-m", "rangebench.commands.cli", *map(str, args)], cwd=cwd or ROOT,
                           env=e, capture_output=True, text=True, timeout=timeout)

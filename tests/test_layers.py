@@ -32,7 +32,7 @@ LAYERS = [
     {"evaluate"},
     {"replay"},
     {"protocols"},
-    {"commands", "cli"},
+    {"commands"},
 ]
 LAYER_OF = {unit: i for i, units in enumerate(LAYERS) for unit in units}
 

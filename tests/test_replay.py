@@ -305,7 +305,7 @@ def test_faults_loss_duplicates_garbage_and_silence(tmp_path):
     tlog = write_tlog(tmp_path / "f.tlog", _flight(5.0))
     run = make_run(tmp_path / "run", tlog, n_frames=61)  # frames 0-5.0 s
     port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "rangebench.cli", "replay", "--run", str(run), "--telemetry",
+    proc = subprocess.Popen([sys.executable, "-m", "rangebench.commands.cli", "replay", "--run", str(run), "--telemetry",
                              f"udpin:127.0.0.1:{port}", "--until-s", "40", "--idle-end-s", "5", "--json"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -146,7 +146,7 @@ def test_live_replay_runs_through_hostile_packets(tmp_path):
                                                          ("GLOBAL_POSITION_INT", 20, "lat", 2**31 - 1)]))
     (run / "replay.json").write_text('{"old": true}')
     port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "rangebench.cli", "replay", "--run", str(run), "--telemetry",
+    proc = subprocess.Popen([sys.executable, "-m", "rangebench.commands.cli", "replay", "--run", str(run), "--telemetry",
                              f"udpin:127.0.0.1:{port}", "--until-s", "30", "--idle-end-s", "2", "--json"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -1,4 +1,4 @@
-"""The ``rangebench`` command line. Commands live in ``rangebench/commands/``."""
+"""The ``rangebench`` command line (the entry point). Commands live beside it in ``rangebench/commands/``."""
 
 from __future__ import annotations
 
