@@ -86,6 +86,17 @@ def disk_full_is_one_line(folder: str | Path, resumes: bool = True):
         raise RangebenchError(f"{folder}: disk full (no space left on the device{what}){again}") from None
 
 
+def publish(src: str | Path, dst: str | Path) -> None:
+    """Rename a finished ``src`` (file or folder) to ``dst``; when another process got
+    there first (``dst`` exists and the rename fails), keep theirs: a cache entry is the
+    same whoever made it."""
+    try:
+        os.rename(src, dst)
+    except OSError:
+        if not Path(dst).exists():
+            raise
+
+
 def write_text_atomic(path: str | Path, text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text)

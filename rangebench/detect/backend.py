@@ -23,7 +23,7 @@ import numpy as np
 from rangebench.detect.weights import check_no_code, safe_checkpoint, trust_from_env
 from rangebench.env import cache_dir
 from rangebench.errors import RangebenchError, field_error
-from rangebench.runio import file_sha256
+from rangebench.runio import file_sha256, publish
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
@@ -166,11 +166,7 @@ def exported_model(weights: Path, backend: str, imgsz: int, trust_model_code: bo
             raise RangebenchError(f"{weights}: {backend} export produced no {name}")
         log.info("export took %.1f s", time.perf_counter() - t0)
         final.mkdir(parents=True, exist_ok=True)
-        try:
-            os.rename(tmp / name, final / name)
-        except OSError:
-            if not (final / name).exists():  # another process won the race: use its export
-                raise
+        publish(tmp / name, final / name)  # another process may have won the race: use its export
     except RangebenchError:
         raise
     except Exception as e:
@@ -381,7 +377,7 @@ class _OpenVINOStreams:
     measured on a 2-core Xeon: waiting for a round of ``n_streams`` batches before the
     next left a stream idle behind every short batch, and a request whose input shape
     changes from call to call (the full-frame pass after the tiles) re-plans itself
-    each time; together 1.7x the time of this scheme on a uniform 4K sweep. No Python
+    each time; together 1.2-1.7x the model time of this scheme on a uniform 4K frame. No Python
     worker threads and no ``AsyncInferQueue`` callbacks: OpenVINO deadlocked here when
     two Python threads set dynamic-shape inputs at once, and ultralytics saw
     ``AsyncInferQueue`` hang on some CPUs."""

@@ -34,7 +34,7 @@ from rangebench.detect.backend import (
 from rangebench.detect.tiling import TileConfig
 from rangebench.env import cache_dir
 from rangebench.errors import RangebenchError, field_error, file_error
-from rangebench.runio import file_sha256
+from rangebench.runio import file_sha256, publish
 
 log = logging.getLogger(__name__)
 
@@ -138,11 +138,7 @@ def quantize_openvino(src_model: Path, calib: CalibrationSet, out_dir: Path) -> 
         save_openvino_model(q, tmp / f"{stem}.xml")
         for meta in src_dir.glob("*.yaml"):  # ultralytics' metadata (stride, names, kpt_shape)
             shutil.copyfile(meta, tmp / meta.name)
-        try:
-            os.rename(tmp, out_dir)
-        except OSError:
-            if not out_dir.exists():  # another process won the race: use its model
-                raise
+        publish(tmp, out_dir)  # another process may have won the race: use its model
     except RangebenchError:
         raise
     except Exception as e:

@@ -84,9 +84,10 @@ def prepare_layout(detector: PoseDetector, frame_rgb: np.ndarray, layout: TileLa
     """Cut a frame along a ``TileLayout`` (uniform: exactly ``prepare_frame``).
 
     Each adaptive tile is resized by its own scale into its model input
-    (``TileLayout.input_hw``: ``imgsz`` square, shorter for a thin band; padded
-    bottom/right), and tiles are batched by input shape, so tiles of every scale share
-    the few shapes (one dynamic export); source labels carry tile, band and scale
+    (``TileLayout.input_hw``: ``imgsz`` wide, as tall as its band's tile row needs, a
+    multiple of 128 px up to 1024; padded bottom/right), and tiles are batched by input
+    shape, so tiles of every scale share the few shapes (one dynamic export); source
+    labels carry tile, band and scale
     (``tile:i:b1:s2``)."""
     if layout.mode == "uniform":
         return prepare_frame(detector, frame_rgb, tile_cfg)
