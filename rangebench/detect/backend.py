@@ -364,6 +364,9 @@ def _openvino_u8(path: Path, precision: str):
 
     if worker_threads():  # a worker of a sharded eval: its share of the cores
         config["INFERENCE_NUM_THREADS"] = worker_threads()
+        # unpinned: every process pins its threads from core 0 up, so two 1-thread workers
+        # would share core 0 (measured: a 2-worker 4K sweep took 1.95x the serial time)
+        config["ENABLE_CPU_PINNING"] = False
     if precision == "f32":
         config["INFERENCE_PRECISION_HINT"] = "f32"
     return core.compile_model(ppp.build(), "CPU", config)
