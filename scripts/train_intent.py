@@ -14,8 +14,11 @@ mirrored; ``--none-view-factor`` times as many for the more varied ``none``), co
 (FK and the anny body's regressor, ``keypoints="mixed"``) plus per-view keypoint-definition
 jitter (hip / shoulder width, hip and face height); windows with too little data are
 dropped as the evaluator drops them. Model: dual-task (1.0 x keypoint L2 + 0.3 x
-cross-entropy, Adam, cosine decay). Abstain rule: (top probability, c10) thresholds chosen
-on a validation set (train-split motions of another seed, detector-level corruption).
+cross-entropy, Adam, cosine decay; 2 torch threads). A logit offset for ``none`` (the
+smallest that gives none recall >= 0.9 with <= 10% of signalling windows called none) and
+the abstain rule ((top probability, c10) thresholds) are chosen on validation windows
+(train-split motions of another seed; clean for the offset, detector-level corruption for
+the rule).
 Held-out report: test-split motions of seed 1 at four corruption levels; written next to
 the checkpoint as ``<name>.json``. No real motion is used for training.
 """
@@ -32,24 +35,47 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from rangebench.intent.classifier import DATA_DIR, IntentClassifier, load_classifier, save_checkpoint  # noqa: E402
-from rangebench.intent.train import choose_abstain_rule, evaluate_classifier, evaluate_windows, train_recipe  # noqa: E402
+from rangebench.intent.train import (  # noqa: E402
+    choose_abstain_rule,
+    choose_none_bias,
+    evaluate_classifier,
+    evaluate_windows,
+    train_recipe,
+)
 from rangebench.runio import git_revision, write_json_atomic  # noqa: E402
 from rangebench.types import CLASSES  # noqa: E402
 
-RECIPE = {"model": "cnn_lstm", "epochs": 40, "seed": 0, "n_motions_per_class": 80, "views_per_motion": 10,
-          "lr": 2e-3, "batch_size": 32, "keypoints": "mixed", "variety": True, "definition_jitter": True, "none_view_factor": 2}
-VALIDATION = {"seed": 9, "n_motions_per_class": 12, "views_per_motion": 3, "level": 1.0, "min_coverage": 0.7}
+RECIPE = {"model": "cnn_lstm", "epochs": 30, "seed": 0, "n_motions_per_class": 400, "views_per_motion": 8,
+          "lr": 2e-3, "batch_size": 32, "keypoints": "mixed", "variety": True, "definition_jitter": True, "none_view_factor": 2,
+          "threads": 2}
+VALIDATION = {"seed": 9, "n_motions_per_class": 40, "views_per_motion": 3, "level": 1.0, "min_coverage": 0.7}
+
+
+def validation_windows(classes, level: float):
+    """Validation windows (train split, seed 9: motions neither in the training set nor in
+    the held-out test split) at one corruption level."""
+    from rangebench.intent.data import DataConfig, make_windows
+
+    cfg = DataConfig(n_motions_per_class=VALIDATION["n_motions_per_class"],
+                     views_per_motion=VALIDATION["views_per_motion"], keypoints=RECIPE["keypoints"],
+                     classes=tuple(classes), variety=True, definition_jitter=True)
+    return make_windows("train", VALIDATION["seed"], cfg, level=level)
+
+
+def choose_bias(clf) -> dict:
+    """The ``none`` logit offset, chosen on clean validation windows (the held-out target's
+    level): none recall >= 0.9 with at most 10% of signalling windows called none."""
+    ws = validation_windows(clf.classes, 0.0)
+    m = evaluate_windows(clf, ws)
+    rule = choose_none_bias(m["_probs"], ws.label, clf.classes)
+    return {**rule, "chosen_on": f"validation windows: train split seed {VALIDATION['seed']}, {len(ws)} windows, "
+                                 "clean keypoints"}
 
 
 def choose_abstain(clf) -> dict:
     """The abstain rule, chosen on validation windows (train split, seed 9: motions
     neither in the training set nor in the held-out test split)."""
-    from rangebench.intent.data import DataConfig, make_windows
-
-    cfg = DataConfig(n_motions_per_class=VALIDATION["n_motions_per_class"],
-                     views_per_motion=VALIDATION["views_per_motion"], keypoints=RECIPE["keypoints"],
-                     classes=tuple(clf.classes), variety=True, definition_jitter=True)
-    ws = make_windows("train", VALIDATION["seed"], cfg, level=VALIDATION["level"])
+    ws = validation_windows(clf.classes, VALIDATION["level"])
     m = evaluate_windows(clf, ws)
     rule = choose_abstain_rule(m["_pred"], ws.label, m["_pmax"], m["_c10"], min_coverage=VALIDATION["min_coverage"])
     return {**rule, "chosen_on": f"validation windows: train split seed {VALIDATION['seed']}, "
@@ -68,6 +94,9 @@ def main() -> None:
     ap.add_argument("--eval-motions", type=int, default=20)
     ap.add_argument("--none-view-factor", type=int, default=RECIPE["none_view_factor"],
                     help="Views of each 'none' motion, as a multiple of --views.")
+    ap.add_argument("--threads", type=int, default=RECIPE["threads"],
+                    help="torch threads for training (the recipe's weights were made with 2; another count may "
+                         "change the last digits)")
     ap.add_argument("--note", default="", help="Why this run differs from the recipe (kept in the JSON).")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
@@ -76,9 +105,12 @@ def main() -> None:
     net, info = train_recipe(args.model, epochs=args.epochs, seed=args.seed, n_motions_per_class=args.n_motions,
                              views_per_motion=args.views, lr=RECIPE["lr"], batch_size=RECIPE["batch_size"],
                              keypoints=RECIPE["keypoints"], classes=CLASSES, variety=RECIPE["variety"],
-                             definition_jitter=RECIPE["definition_jitter"], none_view_factor=args.none_view_factor)
+                             definition_jitter=RECIPE["definition_jitter"], none_view_factor=args.none_view_factor,
+                             threads=args.threads)
     meta = {"classes": CLASSES, "window": net.window, "horizon": net.horizon, "model": args.model,
             "training": {"data": info["data"]}}
+    bias = choose_bias(IntentClassifier(net, meta))
+    meta["logit_bias"] = {"none": bias["none"]}
     clf = IntentClassifier(net, meta)
     abstain = choose_abstain(clf)
     clf.meta["abstain"] = abstain
@@ -91,7 +123,9 @@ def main() -> None:
     info["trained_on"] = (f"procedural motion library only (rangebench.bodies.motions, variety=True), "
                           f"{len(CLASSES)} classes incl. none; no real motion")
     info["git_revision"] = git_revision()
-    save_checkpoint(out, net, classes=CLASSES, hparams=info["hparams"], training=info, abstain=abstain)
+    info["logit_bias"] = bias
+    save_checkpoint(out, net, classes=CLASSES, hparams=info["hparams"], training=info, abstain=abstain,
+                    logit_bias=meta["logit_bias"])
     load_classifier(out)
     report["training"] = {k: v for k, v in info.items() if k != "history"}
     report["history"] = info["history"]

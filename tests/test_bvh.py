@@ -153,6 +153,41 @@ def test_round_trip_recovers_joint_positions(tmp_path, names, unit_m, A, unit_na
     assert np.linalg.norm(d[:, 0], axis=-1).max() < 0.03  # the nose: head orientation carried over
 
 
+def _tilt_collar_bones(path: Path, deg: float) -> None:
+    """Rewrite a written BVH so that both clavicles point ``deg`` up at rest (as CMU's do)."""
+    lines = path.read_text().splitlines()
+    for side, sign in (("LeftArm", 1.0), ("RightArm", -1.0)):
+        i = next(k for k, line in enumerate(lines) if line.strip() == f"JOINT {side}") + 2
+        ind, (x, y, z) = lines[i][:lines[i].index("OFFSET")], map(float, lines[i].split()[1:])
+        a = np.radians(deg) * sign
+        lines[i] = f"{ind}OFFSET {x * np.cos(a) - y * np.sin(a):.6f} {x * np.sin(a) + y * np.cos(a):.6f} {z:.6f}"
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_clavicles_take_their_swing_from_the_captures_own_rest_pose(tmp_path, monkeypatch):
+    """A skeleton whose clavicles point 23 deg up at rest, standing still: the imported
+    shoulders stay where SMPL-X's are (taking the absolute bone direction would raise them,
+    and real DAZ clips' clavicles dropped them by ~7 cm)."""
+    from rangebench.bodies import bvh
+
+    m = _neutral("come to me", 3, 40)
+    still = Motion(np.zeros_like(m.global_orient), np.zeros_like(m.body_pose), m.transl * 0, np.zeros(10), 60.0)
+    path = tmp_path / "tilted.bvh"
+    write_bvh(path, still, CMU_NAMES, unit_m=0.01, fps=60.0)
+    _tilt_collar_bones(path, 23.0)
+
+    def shoulder_height_above_hips(motion):
+        kp = coco_keypoints_3d(motion)
+        return float((kp[:, 5:7, 2].mean() - kp[:, 11:13, 2].mean()))
+
+    want = shoulder_height_above_hips(still)
+    got, _ = import_bvh(path, fps=30.0)
+    assert shoulder_height_above_hips(got) == pytest.approx(want, abs=0.003)
+    monkeypatch.setattr(bvh, "_DELTA_SWING", ())  # the absolute direction, for contrast
+    raised, _ = import_bvh(path, fps=30.0)
+    assert shoulder_height_above_hips(raised) > want + 0.02
+
+
 def test_bad_bvh_files_name_file_and_problem(tmp_path):
     cases = {
         "no_hierarchy.bvh": "hello\n",

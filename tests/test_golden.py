@@ -73,9 +73,9 @@ VOLATILE = {"timings", "run", "outputs"}
 
 DIGESTS = {
     "park": {"ground_truth": "c9dd12a233ed9c113c0a97d2d31de6752f6c402a86a4d40a8c67f3f39f94e334",
-             "metrics": "6d357907adfd3e33d475fe3adb9ada061464fcff2befc57f83f485d12e4da2ff"},
+             "metrics": "ad0de760eedb653fb28b7fb2bd94fe9ec13e11661dc7f09f3dbfb1e7fbb1abb4"},
     "resort": {"ground_truth": "118f7750877cab2890b31e7ad175833d4e1a01cb7526ec3b319cc52b9473115c",
-               "metrics": "b3b2c3bd3f222d23fa9c0ea187b7078cf18aaa29ad12b9fe2c6873fcf05ca720"},
+               "metrics": "f2d6bd7affb7fdf688222b1ff9eb30196db10b365fe920696ec2ee628bdc224c"},
 }
 
 

@@ -247,3 +247,44 @@ def test_risk_coverage_abstain_rule_and_none_rates_on_known_values():
     r = none_rates(np.array([1, 1, 0, 1, 0, 0]), np.array([1, 1, 1, 0, 0, 0]), classes)
     assert r == {"none_recall": pytest.approx(2 / 3), "signalling_called_none": pytest.approx(1 / 3),
                  "n_none": 3, "n_signalling": 3}
+
+
+def test_none_bias_is_the_smallest_offset_that_reaches_the_recall_within_the_budget():
+    from rangebench.intent.train import choose_none_bias
+
+    classes = ["go away", "none"]
+    # four none windows (none probability 0.45, 0.4, 0.3, 0.1) and ten signalling ones
+    p_none = np.array([0.45, 0.4, 0.3, 0.1] + [0.05] * 9 + [0.35])
+    probs = np.stack([1 - p_none, p_none], axis=1)
+    label = np.array([1] * 4 + [0] * 10)
+    r = choose_none_bias(probs, label, classes, min_recall=0.75, max_signalling=0.1)
+    # log-odds of the third none window: log(0.3 / 0.7) = -0.85 -> +0.9 calls it none, and the
+    # signalling window at 0.35 (-0.62) too: 1 of 10 signalling called none, within budget
+    assert r["none"] == pytest.approx(0.9)
+    assert r["val_none_recall"] == 0.75 and r["val_signalling_called_none"] == pytest.approx(0.1)
+    # a tighter budget stops before that window: the best recall without it
+    r = choose_none_bias(probs, label, classes, min_recall=0.75, max_signalling=0.0)
+    assert r["none"] == pytest.approx(0.5) and r["val_none_recall"] == 0.5
+
+
+def test_checkpoint_logit_bias_shifts_every_prediction(tmp_path):
+    import torch
+
+    from rangebench.intent.classifier import IntentClassifier, load_classifier, save_checkpoint
+    from rangebench.intent.models import build_model
+
+    torch.manual_seed(0)
+    net = build_model("mlp", n_classes=2, hparams={"hidden": 16})
+    plain = save_checkpoint(tmp_path / "plain.pt", net, classes=["a", "none"], hparams={"hidden": 16})
+    biased = save_checkpoint(tmp_path / "biased.pt", net, classes=["a", "none"], hparams={"hidden": 16},
+                             logit_bias={"none": 2.0})
+    xy = np.random.default_rng(0).uniform(100, 200, (5, 60, 17, 2))
+    conf = np.ones((5, 60, 17))
+    p0, _ = load_classifier(plain).predict_windows(xy, conf)
+    c = load_classifier(biased)
+    p1, _ = c.predict_windows(xy, conf)
+    # softmax(z + b): the odds of none grow by e^2 in every window
+    assert np.allclose((p1[:, 1] / p1[:, 0]) / (p0[:, 1] / p0[:, 0]), np.exp(2.0), rtol=1e-4)
+    assert c.describe()["logit_bias"] == {"none": 2.0}
+    with pytest.raises(RangebenchError, match="logit_bias names 'walk'"):
+        IntentClassifier(net, {**c.meta, "logit_bias": {"walk": 1.0}}, "x.pt")

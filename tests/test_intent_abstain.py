@@ -14,9 +14,9 @@ from rangebench.intent import load_classifier, sequence_intent
 
 # (intent, motion seed) -> what the shipped model does with the 90-frame clip seen from
 # 12 m altitude and 15 m ground range (191 px tall): windows answered of 4, votes
-CASES = {("enthusiastic", 4): (4, "enthusiastic", "enthusiastic"),  # every window answered, right
-         ("go away", 4): (0, None, "we have a deal"),  # every window under p_min: abstains (and was wrong)
-         ("come to me", 4): (2, "come to me", "come to me")}  # two windows under the rule, two answered
+CASES = {("enthusiastic", 1): (4, "enthusiastic", "enthusiastic"),  # every window answered, right
+         ("go away", 3): (0, None, "none"),  # every window under p_min: abstains (and was wrong)
+         ("go away", 5): (2, "go away", "go away")}  # two windows under the rule, two answered
 
 
 def _track(intent: str, seed: int):
@@ -34,8 +34,10 @@ def shipped():
 
 def test_shipped_checkpoint_carries_its_rule(shipped):
     rule = shipped.meta["abstain"]
-    assert rule["p_min"] == pytest.approx(0.55) and rule["c10_min"] == pytest.approx(0.5)
+    # chosen on validation windows: c10 did not help there, so the rule is top probability only
+    assert rule["p_min"] == pytest.approx(0.65) and rule["c10_min"] == pytest.approx(0.0)
     assert shipped.describe()["abstain"] == rule
+    assert shipped.meta["logit_bias"] == {"none": pytest.approx(0.2)}
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -68,9 +70,9 @@ def test_eval_rows_abstain_and_the_summary_counts_it(shipped):
                      "oks": math.nan, "intent_pred": None, "intent_abstained": False, "c10": math.nan,
                      "n_intent_windows": 0})
     _apply_intent(rows, shipped, sequence_intent, frames, dets)
-    assert [r["intent_pred"] for r in rows] == ["enthusiastic", None, "come to me"]
+    assert [r["intent_pred"] for r in rows] == ["enthusiastic", None, "go away"]
     assert [r["intent_abstained"] for r in rows] == [False, True, False]
-    assert [r["intent_pred_all_windows"] for r in rows] == ["enthusiastic", "we have a deal", "come to me"]
+    assert [r["intent_pred_all_windows"] for r in rows] == ["enthusiastic", "none", "go away"]
     assert [r["n_intent_windows_answered"] for r in rows] == [4, 0, 2]
     assert all(0.1 <= r["c10"] <= 1.0 for r in rows)  # c10 stays: the mean over every window
 
@@ -84,7 +86,7 @@ def test_eval_rows_abstain_and_the_summary_counts_it(shipped):
     assert (it["n_answered"], it["n_abstained"]) == (2, 1)
     assert it["coverage"] == pytest.approx(2 / 3) and it["accuracy_answered"] == 1.0
     assert intent_coverage_line(summary["series"], shipped.meta["abstain"]) == (
-        "a character is not answered when all its windows have top p < 0.55 or c10 < 0.50: avatar 2 of 3 answered "
+        "a character is not answered when all its windows have top p < 0.65: avatar 2 of 3 answered "
         "(coverage 0.67), accuracy 1.00 on those, 0.67 on all 3 with the rule off")
 
 

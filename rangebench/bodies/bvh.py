@@ -16,8 +16,10 @@ can play it and the COCO-17 ground truth follows the retargeted body:
 - resampled to ``fps`` (positions linearly, rotations by slerp);
 - retargeting matches bone directions: the pelvis and trunk take full rotations from
   hip and shoulder frames (the trunk's twist spread over the three spine joints),
-  limbs and neck swing onto the captured bone directions, the head takes the captured
-  head orientation. Bone lengths are SMPL-X's, the root path is scaled by leg length.
+  limbs swing onto the captured bone directions, clavicles and neck by the captured
+  swing away from the capture's own rest direction (skeletons disagree on where those
+  short bones point), the head takes the captured head orientation. Bone lengths are
+  SMPL-X's, the root path is scaled by leg length.
 """
 
 from __future__ import annotations
@@ -418,7 +420,8 @@ def import_bvh(path: str | Path, *, intent: str | None = None, fps: float = 30.0
         head_R = _slerp(C @ Rw[start:, jmap["head"]] @ C.T, t_src, t_out)
     elif "head" in jmap:
         head_R = (C @ Rw[start:, jmap["head"]] @ C.T)[:1]
-    go, bp, tr = _retarget(world, head_R, jmap)
+    rest = _rest_positions(clip) @ C.T
+    go, bp, tr = _retarget(world, head_R, jmap, {k: rest[j] for k, j in jmap.items()})
     label = intent
     motion = Motion(go, bp, tr, np.zeros(10), fps, label, name or Path(path).name.split(".")[0])
     report = {"file": str(path), "units": unit, "metres_per_unit": m_per_unit,
@@ -428,9 +431,17 @@ def import_bvh(path: str | Path, *, intent: str | None = None, fps: float = 30.0
     return motion, report
 
 
-def _retarget(world: dict[str, np.ndarray], head_R: np.ndarray | None, jmap: dict[str, int]):
+# short bones whose rest direction is a skeleton's convention (a CMU clavicle points 23 deg
+# up, a DAZ one down and back): they take the capture's swing away from its own rest
+# direction, not its absolute direction (which would raise or drop SMPL-X's shoulders)
+_DELTA_SWING = ("left_collar", "right_collar", "neck")
+
+
+def _retarget(world: dict[str, np.ndarray], head_R: np.ndarray | None, jmap: dict[str, int],
+              rest_cap: dict[str, np.ndarray] | None = None):
     """SMPL-X (global_orient (T, 3), body_pose (T, 21, 3), transl (T, 3)) whose bones point
-    like the captured ones; ``world`` SMPL-X-axis joint positions (T, 3) in metres."""
+    like the captured ones; ``world`` SMPL-X-axis joint positions (T, 3) in metres,
+    ``rest_cap`` the capture's rest positions (3,) in the same axes (any unit)."""
     skel = skeleton(None)
     rest = skel.joints_m
     T = len(world["pelvis"])
@@ -472,6 +483,8 @@ def _retarget(world: dict[str, np.ndarray], head_R: np.ndarray | None, jmap: dic
             Rw[:, j] = head_R
         elif child is not None and jn in world and child in world:
             d_rest = rest[J[child]] - rest[j]
+            if jn in _DELTA_SWING and rest_cap is not None and jn in rest_cap and child in rest_cap:
+                d_rest = rest_cap[child] - rest_cap[jn]
             d_now = np.einsum("tij,j->ti", Rp, d_rest)
             d_t = world[child] - world[jn]
             Rw[:, j] = _align(d_now, d_t) @ Rp

@@ -482,7 +482,8 @@ def _none(P: _Pose, v: _Var, rng) -> None:
 def _dancing_steps(P: _Pose, v: _Var, rng) -> None:
     """Partner / club dancing: real steps (feet lifted), weight changes, hip motion, and
     the turning of partner dances (a slow continuous rotation and / or spins)."""
-    beat = rng.uniform(1.6, 2.8) * v.tempo / 2  # leg cycles per second (two steps each)
+    # leg cycles per second (two steps each): club dancing ~1 Hz, salsa footwork ~2 Hz
+    beat = rng.uniform(1.6, 4.4) * v.tempo / 2
     ph = 2 * np.pi * (beat * P.t + v.phase)
     kind = rng.choice(["basic", "side", "free"], p=[0.45, 0.3, 0.25])
     knee = np.radians(rng.uniform(35, 70))
@@ -491,11 +492,17 @@ def _dancing_steps(P: _Pose, v: _Var, rng) -> None:
         P.root_offset[:, 0] += 0.2 * v.amp * np.sin(ph)
     else:
         _legs(P, ph, np.radians(rng.uniform(15, 30)), knee)
-        P.root_offset[:, 2] += 0.15 * v.amp * np.sin(ph)
-    hold = rng.random() < 0.5
-    if hold:  # partner frame: one hand up holding the partner's, the other at their back
+        P.root_offset[:, 2] += rng.uniform(0.1, 0.3) * v.amp * np.sin(ph)
+    arms = rng.choice(["hold", "low", "free"], p=[0.35, 0.3, 0.35])
+    if arms == "hold":  # partner frame: one hand up holding the partner's, the other at their back
         P.arm("L", _lerp([0.25, 0.00, 0.30], [0.22, 0.15, 0.28], 0.5 + 0.5 * np.sin(ph)), pole=(0.6, -0.8, -0.2))
         P.arm("R", _lerp([-0.05, -0.10, 0.32], [0.0, -0.05, 0.35], 0.5 + 0.5 * np.sin(ph)), pole=(0.7, -0.5, -0.3))
+    elif arms == "low":  # open position: both hands held low in front, led by small pushes and pulls
+        lead = 0.04 * _noise(P.t, rng, rng.uniform(0.5, 1.5)) + 0.03 * np.sin(ph)
+        for side, dy in (("L", 0.0), ("R", rng.uniform(-0.05, 0.05))):
+            hand = np.stack([np.full(P.T, rng.uniform(0.08, 0.2)), np.full(P.T, rng.uniform(-0.42, -0.28) + dy),
+                             rng.uniform(0.22, 0.34) + lead], -1)
+            P.arm(side, hand, pole=(0.4, -0.5, -0.8))
     else:
         lo, hi = [0.28, -0.30, 0.18], [0.30, rng.uniform(0.0, 0.45) * v.amp, 0.25]
         for side, off in (("R", 0.0), ("L", np.pi * rng.uniform(0.5, 1.0))):
@@ -509,8 +516,13 @@ def _dancing_steps(P: _Pose, v: _Var, rng) -> None:
         yaw += rng.uniform(0.5, 2.0) * (1 if rng.random() < 0.5 else -1) * P.t
     for _ in range(int(rng.integers(0, 4))):
         t0 = rng.uniform(-0.5, max(P.t[-1], 0.5))
+        dur = rng.uniform(0.6, 1.2)
         turns = rng.choice([0.5, 1.0, 1.0, 2.0]) * (1 if rng.random() < 0.5 else -1)
-        yaw += 2 * np.pi * turns * _smoothstep((P.t - t0) / rng.uniform(0.6, 1.2))
+        yaw += 2 * np.pi * turns * _smoothstep((P.t - t0) / dur)
+        if arms != "free" and rng.random() < 0.5:  # the turn led by a raised hand over the head
+            up = _smoothstep((P.t - t0 + 0.3) / 0.3) * (1 - _smoothstep((P.t - t0 - dur) / 0.3))
+            P.reset_arm("L")
+            P.arm("L", _lerp([0.2, -0.3, 0.3], [0.05, 0.55, 0.1], up), pole=(0.6, -0.6, -0.4))
     P.L[:, 0] = _ry(yaw) @ P.L[:, 0]
 
 

@@ -56,7 +56,7 @@ def train_cmd(
     as_json: bool = JSON_OPTION,
 ):
     """Train one model on synthetic drone-view windows (the ten intents and none), save it,
-    report held-out metrics. The shipped model's recipe (with its abstain rule) is
+    report held-out metrics. The shipped model's recipe (with its abstain rule and none offset) is
     scripts/train_intent.py."""
     from rangebench.intent.classifier import IntentClassifier, load_classifier, save_checkpoint
     from rangebench.intent.models import MODEL_NAMES
@@ -171,8 +171,10 @@ def _print_eval(r: dict) -> None:
         t.add_row(*row)
     out_console.print(t)
     if ab:
+        from rangebench.intent.classifier import rule_text
+
         rule = ab["rule"]
-        out_console.print(f"abstain rule: top probability < {rule['p_min']:.2f} or c10 < {rule['c10_min']:.1f} "
+        out_console.print(f"abstain rule: a window is not answered when {rule_text(rule)} "
                           f"(chosen on {rule.get('chosen_on', 'validation data')})")
     rc = r["risk_coverage"]
     t = Table("coverage", "acc (by probability)", "acc (by c10)", title=f"risk-coverage, {rc['level']} level")

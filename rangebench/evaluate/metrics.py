@@ -242,8 +242,10 @@ def intent_coverage_line(series_summary: dict, rule: dict | None) -> str | None:
         parts.append(txt)
     if not parts:
         return None
-    head = (f"a character is not answered when all its windows have top p < {rule['p_min']:.2f} "
-            f"or c10 < {rule['c10_min']:.2f}" if rule else "no abstain rule: every character with a window is answered")
+    from rangebench.intent.classifier import rule_text
+
+    head = (f"a character is not answered when all its windows have {rule_text(rule)}" if rule
+            else "no abstain rule: every character with a window is answered")
     return f"{head}: {'; '.join(parts)}"
 
 

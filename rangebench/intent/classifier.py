@@ -5,7 +5,11 @@ A checkpoint is a ``torch.save`` dict (loaded with ``weights_only=True``)::
     {"format": "rangebench-intent", "format_version": 1, "model": "cnn_lstm",
      "hparams": {...}, "classes": [...10 intents...], "window": 60, "horizon": 30,
      "normalization": {"version": 1, "conf_threshold": 0.5, "max_gap_frames": 5},
-     "state_dict": {...}, "training": {seed, epochs, sizes, metrics}, "versions": {...}}
+     "state_dict": {...}, "training": {seed, epochs, sizes, metrics}, "versions": {...},
+     "abstain": {"p_min", "c10_min", ...}, "logit_bias": {"none": 1.5}}   # the last two optional
+
+``logit_bias`` is added to the logits before the softmax, in every prediction and rollout
+step (a prior shift chosen on validation data).
 """
 
 from __future__ import annotations
@@ -48,6 +52,25 @@ def abstain_mask(pmax, c10, rule: dict) -> np.ndarray:
         (np.asarray(c10) < float(rule.get("c10_min", 0.0)) - 1e-9)
 
 
+def rule_text(rule: dict) -> str:
+    """An abstain rule in words, e.g. ``"top p < 0.65"`` or ``"top p < 0.55 or c10 < 0.50"``
+    (a zero threshold is left out: it never abstains)."""
+    parts = [f"top p < {float(rule.get('p_min', 0.0)):.2f}" if float(rule.get("p_min", 0.0)) > 0 else None,
+             f"c10 < {float(rule.get('c10_min', 0.0)):.2f}" if float(rule.get("c10_min", 0.0)) > 0 else None]
+    return " or ".join(p for p in parts if p) or "never (both thresholds 0)"
+
+
+def logit_bias_vector(bias: dict | None, classes: Sequence[str]) -> np.ndarray:
+    """(K,) float32 added to the model's logits: ``bias`` maps class names to offsets
+    (a prior shift chosen on validation data, e.g. towards ``none``); absent = zeros."""
+    out = np.zeros(len(classes), np.float32)
+    for name, value in (bias or {}).items():
+        if name not in classes:
+            raise RangebenchError(f"logit_bias names {name!r}, not one of the classifier's classes")
+        out[list(classes).index(name)] = float(value)
+    return out
+
+
 def normalization_meta() -> dict:
     return {"version": nz.NORM_VERSION, "conf_threshold": nz.CONF_THRESHOLD, "max_gap_frames": nz.MAX_GAP_FRAMES,
             "scale": "torso diagonal", "clip": nz.CLIP}
@@ -70,6 +93,10 @@ class IntentClassifier:
         self.has_forecast = True
         self.kind = "rangebench checkpoint"
         self._torch = torch
+        try:
+            self.logit_bias = logit_bias_vector(meta.get("logit_bias"), self.classes)
+        except RangebenchError as e:
+            raise RangebenchError(f"{path or 'intent model'}: {e}") from None
 
     def describe(self) -> dict:
         """What the outputs say about this classifier: name, file, classes, whether they
@@ -85,6 +112,7 @@ class IntentClassifier:
         return {"name": self.model_name, "kind": self.kind, "path": path, "classes": list(self.classes),
                 "includes_none": "none" in self.classes, "forecast": True,
                 "trained_on": trained_on or "not recorded", "abstain": self.meta.get("abstain"),
+                "logit_bias": self.meta.get("logit_bias"),
                 "held_out_accuracy": (tr.get("held_out") or {}).get("accuracy")}
 
     def _forward(self, feats: np.ndarray, mask: np.ndarray, batch_size: int = 512):
@@ -112,7 +140,7 @@ class IntentClassifier:
                 outs_f.append(fc.numpy())
         if not outs_l:
             return np.zeros((0, len(self.classes)), np.float32), np.zeros((0, self.horizon, 17, 2), np.float32)
-        return np.concatenate(outs_l), np.concatenate(outs_f)
+        return np.concatenate(outs_l) + self.logit_bias, np.concatenate(outs_f)
 
     def _check_windows(self, kpt_xy_px, kpt_conf) -> tuple[np.ndarray, np.ndarray]:
         xy = np.asarray(kpt_xy_px, dtype=np.float64)
@@ -187,7 +215,8 @@ def _softmax(z: np.ndarray) -> np.ndarray:
 
 
 def save_checkpoint(path: str | Path, model, *, classes: Sequence[str], hparams: dict,
-                    training: dict | None = None, abstain: dict | None = None) -> Path:
+                    training: dict | None = None, abstain: dict | None = None,
+                    logit_bias: dict | None = None) -> Path:
     """Write a checkpoint atomically (see the module docstring for the layout)."""
     import json
 
@@ -209,6 +238,8 @@ def save_checkpoint(path: str | Path, model, *, classes: Sequence[str], hparams:
     }
     if abstain:
         ckpt["abstain"] = json.loads(to_json(abstain))
+    if logit_bias:
+        ckpt["logit_bias"] = {str(k): float(v) for k, v in logit_bias.items()}
     path = Path(path)
     with atomic_path(path) as tmp:
         torch.save(ckpt, tmp)

@@ -31,7 +31,7 @@ class TrainConfig:
     batch_size: int = 32
     lr: float = 1e-3
     seed: int = 0
-    threads: int = 1  # measured: 2 threads on a shared 2-core box run 5-10x slower than 1
+    threads: int = 1  # 2 threads on an idle 2-core box: ~1.4x faster; on a shared one 5-10x slower than 1
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -173,6 +173,7 @@ def evaluate_windows(clf, ws) -> dict:
     out["_pred"] = preds[:, 0]
     out["_c10"] = np.array([c10_score(r) for r in preds]) if forecast else np.full(len(preds), np.nan)
     out["_pmax"] = probs0.max(axis=1)
+    out["_probs"] = probs0
     return out
 
 
@@ -344,6 +345,34 @@ def choose_abstain_rule(pred, label, pmax, c10, *, min_coverage: float = 0.7) ->
     return {**best, "min_coverage": min_coverage}
 
 
+NONE_BIAS_GRID = tuple(np.round(np.arange(0.0, 4.01, 0.1), 2))
+
+
+def choose_none_bias(probs, label, classes, *, min_recall: float = 0.9, max_signalling: float = 0.10) -> dict:
+    """The logit offset for ``none`` (a prior shift) chosen on validation windows: the
+    smallest in ``NONE_BIAS_GRID`` whose ``none`` recall reaches ``min_recall`` while at
+    most ``max_signalling`` of the signalling windows are called ``none``; when no offset
+    does both, the one with the best recall within ``max_signalling``."""
+    k = list(classes).index("none")
+    logp = np.log(np.clip(np.asarray(probs, float), 1e-12, None))
+    label = np.asarray(label)
+    best = None
+    for b in NONE_BIAS_GRID:
+        z = logp.copy()
+        z[:, k] += b
+        r = none_rates(z.argmax(1), label, classes)
+        row = {"none": float(b), "val_none_recall": r["none_recall"],
+               "val_signalling_called_none": r["signalling_called_none"],
+               "val_accuracy": float((z.argmax(1) == label).mean())}
+        if r["signalling_called_none"] > max_signalling + 1e-12:
+            break  # the share only grows with the offset
+        if best is None or r["none_recall"] > best["val_none_recall"] + 1e-12:
+            best = row
+        if r["none_recall"] >= min_recall - 1e-12:
+            break
+    return {**best, "min_recall": min_recall, "max_signalling": max_signalling}
+
+
 def none_rates(pred, label, classes) -> dict:
     """``none`` recall and the share of signalling windows called ``none``."""
     k = list(classes).index("none")
@@ -358,7 +387,7 @@ def train_recipe(model: str = "cnn_lstm", *, epochs: int = 12, seed: int = 0, n_
                  views_per_motion: int = 6, lr: float = 2e-3, batch_size: int = 32, hparams: dict | None = None,
                  keypoints: str = "mixed", source=None, classes: tuple[str, ...] | None = None,
                  variety: bool = False, definition_jitter: bool = False, none_view_factor: int = 1,
-                 on_data=None, on_epoch=None):
+                 threads: int = 1, on_data=None, on_epoch=None):
     """Build the training set (train-split motion seeds of ``seed``) and train one model.
 
     ``classes`` default: the ten intents. Returns (model, info) with ``info`` = the
@@ -374,7 +403,7 @@ def train_recipe(model: str = "cnn_lstm", *, epochs: int = 12, seed: int = 0, n_
                      none_view_factor=none_view_factor)
     ws = make_windows("train", seed, cfg, source=source, on_progress=on_data)
     t_data = time.perf_counter() - t0
-    tcfg = TrainConfig(model=model, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed)
+    tcfg = TrainConfig(model=model, epochs=epochs, batch_size=batch_size, lr=lr, seed=seed, threads=threads)
     net, history = train_model(ws.tensors(), tcfg, n_classes=len(cfg.classes), window=cfg.window,
                                horizon=cfg.horizon, hparams=hparams, on_epoch=on_epoch)
     info = {"seed": seed, "train": tcfg.to_dict(), "data": cfg.to_dict(), "n_windows": len(ws),
