@@ -116,9 +116,9 @@ def run_mode(mode: str, a, root: Path) -> dict:
                                              if t.get("cpu_s_per_frame") else None)}
     out["ground_truth_sha256"] = sha(run / "ground_truth.json")
 
-    dev = [] if a.device == "cpu" else ["--backend", "torch", "--device", a.device]  # the GPU sweep: torch only
     if "eval" not in a.stages:
         return out
+    dev = [] if a.device == "cpu" else ["--backend", "torch", "--device", a.device]  # the GPU sweep: torch only
     res, wall = cli(["eval", "--run", str(run), "--bins", "10m", "--no-rerun", "--no-cache", *dev, *extra], env, cpus)
     t = res["timings"]
     man = json.loads((run / "eval_manifest.json").read_text())
@@ -145,6 +145,9 @@ def main() -> None:
                    help="render,place (without eval) for a shorter run; render and place always run")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args()
+    a.stages = {st for st in a.stages.split(",") if st}
+    if not a.stages <= {"render", "place", "eval"} or not {"render", "place"} <= a.stages:
+        sys.exit(f"bench_scale: --stages: expected render,place or render,place,eval, got {','.join(sorted(a.stages))}")
     modes = [m for m in a.modes.split(",") if m]
     for m in modes:
         if m not in MODES:

@@ -360,10 +360,11 @@ def choose_none_bias(probs, label, classes, *, min_recall: float = 0.9, max_sign
     for b in NONE_BIAS_GRID:
         z = logp.copy()
         z[:, k] += b
-        r = none_rates(z.argmax(1), label, classes)
+        pred = z.argmax(1)
+        r = none_rates(pred, label, classes)
         row = {"none": float(b), "val_none_recall": r["none_recall"],
                "val_signalling_called_none": r["signalling_called_none"],
-               "val_accuracy": float((z.argmax(1) == label).mean())}
+               "val_accuracy": float((pred == label).mean())}
         if r["signalling_called_none"] > max_signalling + 1e-12:
             break  # the share only grows with the offset
         if best is None or r["none_recall"] > best["val_none_recall"] + 1e-12:
