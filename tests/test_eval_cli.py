@@ -39,15 +39,19 @@ def test_eval_detects_near_not_far(evaluated):
     near, far = _entry(res, "5-10", "avatar"), _entry(res, "20-30", "cutout")
     # the 120 px person is found in every frame with most keypoints, the 27 px one never
     assert near["n_characters"] == 1 and near["detection_rate"] == 1.0
-    assert near["detection_rate_ci"] == [1.0, 1.0]
+    assert near["detection_rate_ci"] == [None, None] and near["few_characters"] is True  # one character: no interval
     assert near["visible_keypoints"] >= 12
     assert 0.2 < near["oks_ap"] <= 1.0
     assert far["n_characters"] == 1 and far["detection_rate"] == 0.0 and far["visible_keypoints"] is None
     assert far["oks_ap"] == 0.0
     assert _entry(res, "0-5", "avatar")["n_characters"] == 0
     s = res["summary"]["series"]
-    assert s["avatar"]["drop_below_range_m"] is None  # never below 0.5 within its bins
-    assert s["cutout"]["drop_below_range_m"] == pytest.approx(20.0)  # first bin already below: lower edge
+    # one character each: the data bracket the D50 on one side only
+    assert s["avatar"]["d50_m"] is None and s["avatar"]["d50_bracket_m"][1] is None
+    assert s["avatar"]["d50_bracket_m"][0] == pytest.approx(facts["distance_m"][1], abs=0.5)
+    assert s["cutout"]["d50_m"] is None and s["cutout"]["d50_bracket_m"][0] is None
+    assert "before it" in s["cutout"]["d50_note"]
+    assert s["cutout"]["drop_below_range_m"] == pytest.approx(20.0)  # deprecated field: first bin's lower edge
     assert res["detections_cached"] is False and res["tracker"] == "bytetrack"
     assert res["intent"]  # says what happened to intent (model or why not)
 
@@ -81,7 +85,8 @@ def test_eval_outputs_follow_the_run_folder_contract(evaluated):
         table = list(csv.DictReader(f))
     assert len(table) == 5 * 2  # 5 bins x 2 series
     near = next(t for t in table if t["bin"] == "5-10" and t["series"] == "avatar")
-    assert float(near["detection_rate"]) == 1.0 and near["detection_rate_ci_lo"] == "1"
+    assert float(near["detection_rate"]) == 1.0 and near["detection_rate_ci_lo"] == ""  # one character: no interval
+    assert near["few_characters"] == "True"
     assert float(near["bin_precision"]) == pytest.approx(near_fp["precision"])
     man = json.loads((run / "eval_manifest.json").read_text())
     assert man["complete"] and man["options"]["bins"] == BINS and man["git_revision"]
@@ -153,18 +158,18 @@ def test_eval_closing_lines(evaluated):
 
     _, run, _, res = evaluated
     drop, kpts, files = closing_lines(res)
-    for s, v in res["summary"]["series"].items():
-        rng = v["drop_below_range_m"]
-        assert (f"{s} at {rng:.0f} m" if rng is not None else f"{s} not within the bins") in drop
+    assert drop.startswith("detection rate falls below 0.5: avatar not placed (beyond ")
+    assert "cutout not placed (before " in drop
     assert files == f"figure {run / 'figure.png'}; recording {run / 'run.rrd'} (rangebench view {run})"
-    # the keypoints are those of the bin holding the drop range
+    # the keypoints are those of the bin holding the D50
     fake = {"run": "/r", "outputs": ["figure.png"],
-            "summary": {"series": {"avatar": {"drop_below_range_m": 54.2, "drop_below_range_ci_m": [48.0, 61.0]},
-                                   "cutout": {"drop_below_range_m": None, "drop_below_range_ci_m": [None, None]}}},
+            "summary": {"series": {"avatar": {"d50_m": 54.2, "d50_ci_m": [48.0, 61.0], "fit": {"n_characters": 8}},
+                                   "cutout": {"d50_m": None, "d50_ci_m": [None, None],
+                                              "d50_bracket_m": [57.1, 183.1]}}},
             "bins": [{"series": "avatar", "bin": "40-50", "lo_m": 40.0, "hi_m": 50.0, "visible_keypoints": 9.0},
                      {"series": "avatar", "bin": "50-60", "lo_m": 50.0, "hi_m": 60.0, "visible_keypoints": 6.25}]}
-    assert closing_lines(fake) == ["detection rate falls below 0.5: avatar at 54 m (95% CI 48-61 m); cutout not "
-                                   "within the bins",
+    assert closing_lines(fake) == ["detection rate falls below 0.5: avatar D50 54 m [48, 61] (8 characters); "
+                                   "cutout not placed (between 57 and 183 m)",
                                    "keypoints with conf > 0.5 there: avatar 6.2 of 17 (50-60 m bin); cutout —",
                                    "figure /r/figure.png"]
 
@@ -197,10 +202,16 @@ def test_compare_draws_two_evaluated_runs_labelled_by_what_produced_them(evaluat
         assert cur["series"]["avatar"]["detection_rate"][1] == near["detection_rate"] == 1.0
         assert cur["series"]["avatar"]["visible_keypoints"][1] == pytest.approx(near["visible_keypoints"])
         assert cur["series"]["cutout"]["detection_rate"][3] == 0.0
-        assert cur["series"]["cutout"]["d50_m"] == pytest.approx(20.0)
+        assert cur["series"]["cutout"]["d50_m"] is None  # one character, missed: the data cannot place it
+        assert "before it" in cur["series"]["cutout"]["d50_note"]
         assert cur["overall_precision"] == pytest.approx(m["unmatched"]["overall"]["precision"])
         assert cur["series"]["avatar"]["detection_rate"][0] is None  # empty bin: a gap, not a zero
     assert Image.open(out).size == (1870, 616)
+    # copies of one placement are paired by character; with one character per series no D50 is placed, so no difference
+    assert [(d["series"], d["paired"], d["diff_m"]) for d in res["d50_differences"]] == \
+        [("avatar", True, None), ("cutout", True, None)]
+    assert "D50 difference run_b - run_a (avatar): not placed: run_a's D50 is not placed" in \
+        run_cli("compare", a, b, "--out", tmp_path / "cmp2.png", timeout=120).stdout.replace("\n", " ")
     # other bins cannot share an axis: one line naming the file
     r = run_cli("eval", "--run", b, "--bins", "0,10,30", "--no-full-frame", "--no-rerun", "--no-intent",
                 "--precision", "f32", timeout=300)

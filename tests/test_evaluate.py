@@ -193,15 +193,23 @@ def test_bin_table_literal(literal_park):
     by = {(e["bin"], e["series"]): e for e in table}
     assert by[("10-20", "avatar")]["n_characters"] == 1
     assert by[("10-20", "avatar")]["detection_rate"] == pytest.approx(0.75)
-    assert by[("10-20", "avatar")]["detection_rate_ci"] == [0.75, 0.75]
+    # one character cannot show a spread: no interval, and the bin says so
+    assert all(math.isnan(v) for v in by[("10-20", "avatar")]["detection_rate_ci"])
+    assert by[("10-20", "avatar")]["few_characters"] is True and by[("0-10", "avatar")]["few_characters"] is False
     assert by[("40-50", "avatar")]["detection_rate"] == 0.0
     assert by[("60-70", "cutout")]["detection_rate"] == pytest.approx(0.25)
     assert by[("60-70", "cutout")]["visible_keypoints"] == pytest.approx(5.0)
     assert by[("0-10", "avatar")]["n_characters"] == 0 and math.isnan(by[("0-10", "avatar")]["detection_rate"])
-    # avatar: 0.75 at 15 m, 0.0 at 45 m -> crosses 0.5 at 15 + 0.25/0.75 * 30 = 25 m
-    assert summary["series"]["avatar"]["drop_below_range_m"] == pytest.approx(25.0)
-    assert summary["series"]["avatar"]["drop_below_range_ci_m"] == pytest.approx([25.0, 25.0])
-    # cutout: first populated bin already below 0.5 -> its lower edge
+    # avatar: 0.75 at 15 m, 0.0 at 45 m: two characters cannot place the D50, only bracket it
+    av = summary["series"]["avatar"]
+    assert av["d50_m"] is None and av["d50_ci_m"] == [None, None]
+    assert av["d50_bracket_m"] == pytest.approx([15.0, 45.0]) and "between 15.0 m and 45.0 m" in av["d50_note"]
+    # the deprecated bin-mean interpolation is still there for one release: 15 + 0.25/0.75 * 30 = 25 m
+    assert av["drop_below_range_m"] == pytest.approx(25.0) and "use d50_m" in av["drop_below_range_deprecated"]
+    # cutout: one character, already below 0.5: before the nearest character
+    cut = summary["series"]["cutout"]
+    assert cut["d50_m"] is None and cut["d50_bracket_m"] == [None, pytest.approx(65.0)]
+    assert "already at the nearest character, at 65.0 m" in cut["d50_note"]
     assert summary["series"]["cutout"]["drop_below_range_m"] == pytest.approx(60.0)
     assert set(summary["series"]) == {"avatar", "cutout"}
 

@@ -32,6 +32,7 @@ LAYERS = [
     {"evaluate"},
     {"replay"},
     {"protocols"},
+    {"study"},
     {"commands"},
 ]
 LAYER_OF = {unit: i for i, units in enumerate(LAYERS) for unit in units}

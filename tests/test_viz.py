@@ -116,7 +116,11 @@ def test_park_figure_png(tmp_path):
                          "detection_rate": r, "detection_rate_ci": [r - 0.1, r + 0.05],
                          "visible_keypoints": 17 * r, "visible_keypoints_ci": [None, None],
                          "intent_accuracy": None, "intent_accuracy_ci": [None, None]})
-    out = park_figure(tmp_path / "f.png", bins, title="test", subtitle="every 3rd frame evaluated", threshold_range={"avatar": 12.5})
+    fits = {"avatar": {"d50_m": 12.5, "d50_ci_m": [10.0, 16.0], "d90_m": 6.0, "d90_ci_m": [4.0, 8.0],
+                       "curve": {"range_m": [2.0, 10.0, 30.0], "p": [0.99, 0.7, 0.05], "lo": [0.9, 0.5, 0.0],
+                                 "hi": [1.0, 0.85, 0.2]}},
+            "cutout": {"d50_m": None, "d50_bracket_m": [12.0, 25.0]}}
+    out = park_figure(tmp_path / "f.png", bins, title="test", subtitle="every 3rd frame evaluated", fits=fits)
     im = Image.open(out)
     assert im.size == (1760, 572)
     # with unmatched detections: a fourth panel
@@ -173,7 +177,8 @@ def test_d50_labels_never_overlap():
 
     fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), layout="constrained")  # park_figure's layout
     axes[0].set_xlim(-0.6, 3.6)  # four bins, as park_figure sets it
-    texts = d50_markers(axes[0], {"avatar": 54.0, "cutout": 50.2, "x": float("nan")}, _close_d50_bins())
+    texts = d50_markers(axes[0], {"avatar": {"d50_m": 54.0}, "cutout": {"d50_m": 50.2}, "x": {"d50_m": None}},
+                        _close_d50_bins())
     fig.draw_without_rendering()
     r = fig.canvas.get_renderer()
     a, b = (t.get_window_extent(r) for t in texts)
@@ -182,22 +187,48 @@ def test_d50_labels_never_overlap():
     assert not a.overlaps(b)  # ... so the second sits above the first
     # far apart ranges stay on the marker line
     fig2, ax2 = plt.subplots(layout="constrained")
-    t1, t2 = d50_markers(ax2, {"avatar": 10.0, "cutout": 80.0}, _close_d50_bins())
+    t1, t2 = d50_markers(ax2, {"avatar": {"d50_m": 10.0}, "cutout": {"d50_m": 80.0}}, _close_d50_bins())
     assert t1.xyann == t2.xyann == (4, 6)
     plt.close(fig)
     plt.close(fig2)
 
 
-def test_single_character_bins_are_hollow():
+def test_park_figure_draws_the_fit_and_its_intervals():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rangebench.viz.figures import mark_single_bins
+    from rangebench.viz.figures import _d50_text, d50_markers, fitted_curves
+
+    bins = _close_d50_bins()
+    fig, ax = plt.subplots()
+    fits = {"avatar": {"d50_m": 55.0, "d50_ci_m": [46.0, 61.0], "d90_m": 40.0, "d90_ci_m": [30.0, 45.0],
+                       "curve": {"range_m": [10.0, 50.0, 90.0], "p": [1.0, 0.6, 0.0], "lo": [0.9, 0.4, 0.0],
+                                 "hi": [1.0, 0.8, 0.1]}}}
+    (line,) = fitted_curves(ax, fits, bins)
+    assert list(line.get_xdata()) == pytest.approx([-0.1, 1.5, 3.0]) and list(line.get_ydata()) == [1.0, 0.6, 0.0]
+    d50_markers(ax, fits, bins)
+    whisker = next(ln for ln in ax.get_lines() if ln.get_gid() == "d50_ci")
+    assert list(whisker.get_xdata()) == pytest.approx([1.34, 1.94]) and list(whisker.get_ydata()) == [0.5, 0.5]
+    assert any(ln.get_gid() == "d90" for ln in ax.get_lines())
+    assert _d50_text("avatar", fits) == ", D50 55 m [46, 61]"
+    assert _d50_text("real cutout", {"real cutout": {"d50_m": None, "d50_bracket_m": [57.1, 183.1]}}) == \
+        ", D50 not placed (57-183 m)"
+    assert _d50_text("a", {"a": {"d50_m": None, "d50_bracket_m": [80.0, None]}}) == ", D50 beyond 80 m"
+    plt.close(fig)
+
+
+def test_few_character_bins_are_hollow():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rangebench.viz.figures import mark_few_bins
 
     fig, ax = plt.subplots()
-    line = mark_single_bins(ax, np.arange(4), np.array([1.0, 0.8, np.nan, 0.3]), np.array([3, 1, 1, 1]), "tab:blue", "o")
+    line = mark_few_bins(ax, np.arange(4), np.array([1.0, 0.8, np.nan, 0.3]), np.array([3, 1, 1, 2]), "tab:blue", "o")
     assert list(line.get_xdata()) == [1, 3] and line.get_markerfacecolor() == "white"  # the NaN bin has no marker
-    assert mark_single_bins(ax, np.arange(2), np.array([1.0, 0.5]), np.array([2, 3]), "tab:blue", "o") is None
+    assert mark_few_bins(ax, np.arange(2), np.array([1.0, 0.5]), np.array([3, 4]), "tab:blue", "o") is None
     plt.close(fig)

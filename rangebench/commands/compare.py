@@ -28,10 +28,14 @@ def print_result(r: dict) -> None:
     for k, run in enumerate(r["runs"], 1):
         for s, cur in run["series"].items():
             lo, hi = cur["d50_ci_m"]
-            d50 = _f(cur["d50_m"]) if _f(cur["d50_m"]) != "—" else "beyond bins"
+            d50 = _f(cur["d50_m"]) if _f(cur["d50_m"]) != "—" else "not placed"
             t.add_row(f"{k} {Path(run['run']).name}", s, d50, f"{_f(lo)}–{_f(hi)}" if _f(lo) != "—" else "—",
                       _f(run["overall_unmatched_per_frame"], 2), _f(run["overall_precision"], 2))
     out_console.print(t)
+    from rangebench.evaluate.compare import difference_text
+
+    for d in r.get("d50_differences", []):
+        out_console.print("D50 difference " + difference_text(d), highlight=False, soft_wrap=True)
     out_console.print(f"wrote {r['figure']}")
 
 

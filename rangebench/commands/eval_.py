@@ -19,12 +19,13 @@ def _f(v, digits=2, unit=""):
 
 
 def _ci(e, key, digits=2):
+    """``"0.94 [0.88, 0.99]"``; the value alone where there is no interval."""
     v, ci = e.get(key), e.get(f"{key}_ci") or [None, None]
     if _f(v) == "—":
         return "—"
     if _f(ci[0]) == "—":
         return _f(v, digits)
-    return f"{_f(v, digits)} [{_f(ci[0], digits)}–{_f(ci[1], digits)}]"
+    return f"{_f(v, digits)} [{_f(ci[0], digits)}, {_f(ci[1], digits)}]"
 
 
 def _intent_cell(e: dict) -> str:
@@ -62,26 +63,10 @@ def print_result(r: dict) -> None:
         c.print(line, highlight=False)
     if not r["n_characters"]:
         c.print("[yellow]no ground-truth characters in the evaluated frames: nothing to bin[/]")
-    t = Table(title="By distance bin (95% bootstrap intervals)", title_justify="left", box=box.SIMPLE_HEAD,
-              pad_edge=False)
-    for col in ("bin m", "series", "n", "detection rate", "kpts > 0.5", "OKS AP", "intent (ans./n)"):
-        t.add_column(col, justify="right", no_wrap=True)
-    for e in r["bins"]:
-        if not e["n_characters"]:
-            continue
-        t.add_row(e["bin"], e["series"], str(e["n_characters"]), _ci(e, "detection_rate"),
-                  _ci(e, "visible_keypoints", 1), _f(e["oks_ap"], 3), _intent_cell(e))
-    c.print(t)
-    t = Table(title="Range where the detection rate first drops below 0.5", title_justify="left",
-              box=box.SIMPLE_HEAD, pad_edge=False)
-    for col in ("series", "range", "95% interval", "characters"):
-        t.add_column(col, justify="right")
-    for s, v in r["summary"]["series"].items():
-        rng, ci = v["drop_below_range_m"], v["drop_below_range_ci_m"]
-        t.add_row(s, _f(rng, 1, " m") if rng is not None and math.isfinite(rng) else "not within the bins",
-                  f"{_f(ci[0], 1)}–{_f(ci[1], 1)} m" if ci[0] is not None and math.isfinite(ci[0]) else "—",
-                  str(v["n_characters"]))
-    c.print(t)
+    for t in bin_tables(r["bins"]):
+        c.print(t)
+    for line in range_lines(r["summary"]["series"]):
+        c.print(line, highlight=False, markup=False, soft_wrap=True)
     if r.get("unmatched"):
         c.print(unmatched_table(r["unmatched"]))
     c.print(f"outputs in {r['run']}: {', '.join(r['outputs'])}  ({r['timings']['total_s']:.1f} s)")
@@ -90,25 +75,63 @@ def print_result(r: dict) -> None:
         c.print(line, highlight=False, markup=False, soft_wrap=True)
 
 
+def bin_tables(bins: list[dict]) -> list[Table]:
+    """One table per series (so that the rows fit an 80-column log without cutting a
+    number): n, detection rate and keypoints with their 95% intervals, OKS AP, intent;
+    a bin of fewer than 3 characters is starred and has no interval."""
+    tables = []
+    for s in dict.fromkeys(e["series"] for e in bins):
+        rows = [e for e in bins if e["series"] == s and e["n_characters"]]
+        t = Table(title=f"{s}: by distance bin (95% intervals, characters resampled)", title_justify="left",
+                  box=box.SIMPLE_HEAD, pad_edge=False)
+        for col in ("bin m", "n", "detection rate", "kpts > 0.5", "OKS AP", "intent (ans./n)"):
+            t.add_column(col, justify="right", no_wrap=True)
+        for e in rows:
+            t.add_row(e["bin"], f"{e['n_characters']}{'*' if e.get('few_characters') else ''}",
+                      _ci(e, "detection_rate"), _ci(e, "visible_keypoints", 1), _f(e["oks_ap"], 3), _intent_cell(e))
+        if any(e.get("few_characters") for e in rows):
+            t.caption, t.caption_justify = "* fewer than 3 characters: no interval", "left"
+        tables.append(t)
+    return tables
+
+
+def range_lines(series: dict) -> list[str]:
+    """Per series the fitted D50 and D90 with their intervals (or why the data cannot
+    place them), the keypoint range, and how many sequences would narrow the D50 to
+    +-5 m when a series has fewer than 20 characters."""
+    from rangebench.evaluate.metrics import range_text
+
+    lines = ["Ranges from a logistic fit of detection vs log range (95% intervals, characters resampled):"]
+    for s, v in series.items():
+        lines.append(f"  {s}: {range_text(v, 'd50')}; {range_text(v, 'd90')}")
+        k8 = v.get("k8_m")
+        lines.append(f"  {s}: >= 8 of 17 keypoints in half the frames to "
+                     + (f"{k8:.0f} m [{v['k8_ci_m'][0]:.0f}, {v['k8_ci_m'][1]:.0f}]" if k8 is not None
+                        else f"(not placed: {v.get('k8_note')})"))
+        n, more = (v.get("fit") or {}).get("n_characters", 0), v.get("sequences_for_5m")
+        if n < 20 and more is not None and v.get("d50_ci_m", [None])[0] is not None:
+            half = (v["d50_ci_m"][1] - v["d50_ci_m"][0]) / 2
+            lines.append(f"  {s}: {n} characters give +-{half:.0f} m; about {more} sequences in all would give "
+                         f"+-5 m (half-width taken as 1/sqrt(characters))")
+    return lines
+
+
 def _bin_at(bins: list[dict], series: str, range_m: float) -> dict | None:
     return next((e for e in bins if e["series"] == series and e["lo_m"] <= range_m
                  and (e["hi_m"] is None or range_m < e["hi_m"])), None)
 
 
 def closing_lines(r: dict) -> list[str]:
-    """The three lines a user wants first: per series the range where the detection rate
-    falls below 0.5, the visible keypoints in that range's bin, and where the figure and
-    the recording are."""
+    """The three lines a user wants first: per series the fitted D50 with its interval
+    (or why it is not placed), the visible keypoints in the D50's bin, and where the
+    figure and the recording are."""
+    from rangebench.evaluate.metrics import range_text
+
     drops, kpts = [], []
     for s, v in r["summary"]["series"].items():
-        rng, ci = v["drop_below_range_m"], v["drop_below_range_ci_m"]
-        if rng is None or not math.isfinite(rng):
-            drops.append(f"{s} not within the bins")
-            kpts.append(f"{s} —")
-            continue
-        ci_txt = f" (95% CI {ci[0]:.0f}-{ci[1]:.0f} m)" if ci[0] is not None and math.isfinite(ci[0]) else ""
-        drops.append(f"{s} at {rng:.0f} m{ci_txt}")
-        e = _bin_at(r["bins"], s, rng)
+        rng = v.get("d50_m")
+        drops.append(f"{s} {range_text(v, 'd50')}" if rng is not None else f"{s} not placed ({_bracket(v)})")
+        e = _bin_at(r["bins"], s, rng) if rng is not None else None
         if e is None:
             kpts.append(f"{s} —")
         elif _f(e["visible_keypoints"]) == "—":
@@ -122,6 +145,16 @@ def closing_lines(r: dict) -> list[str]:
     return ["detection rate falls below 0.5: " + "; ".join(drops),
             "keypoints with conf > 0.5 there: " + "; ".join(kpts),
             "; ".join(files)]
+
+
+def _bracket(v: dict) -> str:
+    """``"between 57 and 183 m"``, ``"beyond 80 m"``, ``"before 30 m"`` from a D50 bracket."""
+    lo, hi = v.get("d50_bracket_m") or [None, None]
+    if lo is not None and hi is not None:
+        return f"between {lo:.0f} and {hi:.0f} m"
+    if lo is not None:
+        return f"beyond {lo:.0f} m"
+    return f"before {hi:.0f} m" if hi is not None else "no characters"
 
 
 def tiling_config(tiling: str, goal: str, max_range_m: float | None):

@@ -9,6 +9,7 @@ import typer
 
 from rangebench.commands._common import JSON_OPTION, emit, out_console, parse_size
 from rangebench.commands._workers import RAY_OPTION, WORKERS_OPTION, workers_from_cli
+from rangebench.errors import RangebenchError
 
 
 def _print_text(r: dict) -> None:
@@ -29,6 +30,15 @@ def _print_text(r: dict) -> None:
     fps = r["timings"].get("frames_per_s")
     if fps:
         c.print(f"compositing: {fps:.2f} frames/s")
+
+
+def parse_range(text: str) -> tuple[float, float]:
+    """``"40,80"`` -> (40.0, 80.0); one line naming ``--range-m`` otherwise."""
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise RangebenchError(f"--range-m: expected LO,HI metres such as 40,80, got {text!r}") from None
+    return lo, hi
 
 
 def register(app: typer.Typer) -> None:
@@ -52,6 +62,8 @@ def register(app: typer.Typer) -> None:
                                                "avatars; intents from its intents.json or the file names."),
         with_none: bool = typer.Option(False, "--with-none", help="Also deal 'none' (walking, idling, looking "
                                        "around...: not signalling) to avatars, as an eleventh intent."),
+        range_m: Optional[str] = typer.Option(None, "--range-m", help="Park: place characters only at slant "
+                                              "ranges LO,HI metres (e.g. 40,80), stratified over the bins between."),
         as_json: bool = JSON_OPTION,
     ):
         """Place avatars and cutouts on a scene's footage (Park protocol; Resort for --scene resort)
@@ -62,7 +74,8 @@ def register(app: typer.Typer) -> None:
         cfg = PlaceConfig(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
                           cutout_source=cutout_source, body=body, size=parse_size(size) if size else None, sequence_length=sequence_length,
                           resort_intents=intents, resort_seconds=seconds,
-                          motions=str(motions.resolve()) if motions else None, with_none=with_none)
+                          motions=str(motions.resolve()) if motions else None, with_none=with_none,
+                          range_m=parse_range(range_m) if range_m else None)
         from rangebench.runio import disk_full_is_one_line, runs_root
 
         with disk_full_is_one_line(out or runs_root()):

@@ -13,7 +13,11 @@ import math
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 from rangebench.errors import RangebenchError, file_error
+from rangebench.evaluate import range_fit
+from rangebench.evaluate.metrics import character_keys
 from rangebench.runfolder import read_json
 
 METRICS = "metrics.json"
@@ -67,8 +71,9 @@ def run_curves(m: dict, labels: list[str], series: Sequence[str] | None) -> dict
                                 else [math.nan, math.nan] for lb in labels]
         cur["n_characters"] = [int(by[lb]["n_characters"]) if lb in by else 0 for lb in labels]
         summ = m["summary"]["series"].get(s, {})
-        cur["d50_m"] = _num(summ.get("drop_below_range_m"))
-        cur["d50_ci_m"] = [_num(v) for v in (summ.get("drop_below_range_ci_m") or [None, None])]
+        cur["d50_m"] = _num(summ.get("d50_m"))
+        cur["d50_ci_m"] = [_num(v) for v in (summ.get("d50_ci_m") or [None, None])]
+        cur["d50_note"] = summ.get("d50_note")
         out["series"][s] = cur
     u = m.get("unmatched") or {}
     ub = {b["bin"]: b for b in u.get("bins", [])}
@@ -97,4 +102,67 @@ def compare_runs(run_dirs: Sequence[str | Path], series: Sequence[str] | None = 
     runs = [run_curves(m, labels, series) for m in docs]
     if series and not any(r["series"] for r in runs):
         raise RangebenchError(f"compare: no run has series {', '.join(series)}")
-    return {"bins": labels, "bin_edges_m": edges, "runs": runs}
+    diffs = [d50_difference(docs[0], m, s) for m, r in zip(docs[1:], runs[1:]) for s in r["series"]
+             if s in runs[0]["series"]]
+    return {"bins": labels, "bin_edges_m": edges, "runs": runs, "d50_differences": diffs}
+
+
+def _series_rows(m: dict, series: str) -> list[dict]:
+    rows = [r for r in m.get("rows", []) if r.get("source") == series]
+    return sorted(rows, key=lambda r: (int(r.get("sequence", 0)), int(r.get("character_id", 0))))
+
+
+def _paired(rows_a: list[dict], rows_b: list[dict]) -> bool:
+    """Whether two runs' rows are the same characters at the same ranges (the same
+    placement evaluated with another model, tiling or precision)."""
+    key = lambda r: (int(r.get("sequence", 0)), int(r.get("character_id", 0)))  # noqa: E731
+    return len(rows_a) == len(rows_b) and all(
+        key(a) == key(b) and math.isclose(_num(a.get("distance_m")), _num(b.get("distance_m")), abs_tol=1e-6)
+        for a, b in zip(rows_a, rows_b))
+
+
+def _detection_fit(rows: list[dict], weights) -> range_fit.CurveFit:
+    col = lambda key: [_num(r.get(key)) for r in rows]  # noqa: E731
+    obs, keep = range_fit.observations(np.log(np.maximum(col("distance_m"), 1e-9)), col("n_matched"),
+                                       col("n_frames"), character_keys(rows))
+    return range_fit.CurveFit.of(obs, weights[:, keep], "characters resampled")
+
+
+def d50_difference(ma: dict, mb: dict, series: str, n_boot: int = 1000, seed: int = 0) -> dict:
+    """D50 of run b minus run a for one series, with a 95% interval: paired by character
+    (the same resamples of characters refitted in both runs) where the runs share their
+    placement, independent resamples otherwise. ``{"series", "a", "b", "paired",
+    "n_characters", "diff_m", "diff_ci_m", "note"}``; ``diff_m`` None with the note when
+    either D50 or the interval cannot be placed."""
+    ra, rb = _series_rows(ma, series), _series_rows(mb, series)
+    out = {"series": series, "a": Path(ma["run"]).name, "b": Path(mb["run"]).name, "paired": _paired(ra, rb),
+           "n_characters": [len(ra), len(rb)], "diff_m": None, "diff_ci_m": [None, None], "note": None}
+    if not ra or not rb:
+        return dict(out, note="a run has no per-character rows for this series (evaluated by an older rangebench?)")
+    unplaced = [f"{name}'s D50 is not placed" for name, m in ((out["a"], ma), (out["b"], mb))
+                if (m["summary"]["series"].get(series) or {}).get("d50_m") is None]
+    if unplaced:
+        return dict(out, note="; ".join(unplaced))
+    rng = np.random.default_rng(seed)
+    wa, _ = range_fit.cluster_weights(character_keys(ra), [int(r.get("sequence", 0)) for r in ra], rng, n_boot)
+    wb = wa if out["paired"] else range_fit.cluster_weights(
+        character_keys(rb), [int(r.get("sequence", 0)) for r in rb], rng, n_boot)[0]
+    (pa, ba), (pb, bb) = (_detection_fit(rows, w).crossings(0.5) for rows, w in ((ra, wa), (rb, wb)))
+    with np.errstate(invalid="ignore"):
+        diff = np.exp(bb) - np.exp(ba)
+    lo, hi = range_fit.interval_of(np.where(np.isnan(diff), np.inf, diff), min(len(ra), len(rb)))
+    if not all(map(math.isfinite, (pa, pb, lo, hi))):
+        why = [f"{n}'s D50 is not placed" for n, p in ((out["a"], pa), (out["b"], pb)) if not math.isfinite(p)]
+        return dict(out, note="; ".join(why) or f"in {np.mean(~np.isfinite(diff)):.0%} of the resamples a D50 does not "
+                                                 "fall within the data, so the interval is open")
+    return dict(out, diff_m=float(math.exp(pb) - math.exp(pa)), diff_ci_m=[float(lo), float(hi)])
+
+
+def difference_text(d: dict) -> str:
+    """``"run_b - run_a (avatar): +60 m [48, 71], paired by character (80 characters)"``."""
+    how = "paired by character" if d["paired"] else "unpaired (different placements)"
+    head = f"{d['b']} - {d['a']} ({d['series']}): "
+    if d["diff_m"] is None:
+        return head + f"not placed: {d['note']}"
+    n = d["n_characters"][0] if d["paired"] else "/".join(map(str, d["n_characters"]))
+    return head + f"{d['diff_m']:+.0f} m [{d['diff_ci_m'][0]:+.0f}, {d['diff_ci_m'][1]:+.0f}], {how} ({n} characters)"

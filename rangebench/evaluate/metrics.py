@@ -13,7 +13,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from rangebench.binning import assign_bins, bin_label, bootstrap_means, first_crossing, interval
+from rangebench.binning import assign_bins, bin_label, first_crossing
+from rangebench.evaluate import range_fit
 from rangebench.evaluate.matching import IOU_MATCH, KPT_CONF_VISIBLE, match_frame, oks, visible_keypoints
 from rangebench.runfolder import GroundTruthSet, is_visible  # noqa: F401  (the ground truth's owner)
 from rangebench.types import PoseDetections
@@ -22,6 +23,11 @@ C10_CONFIDENT = 0.8  # c10 threshold for the "confident" accuracy/coverage colum
 SERIES_ORDER = ("avatar", "real cutout", "rendered cutout", "cutout", "real")
 # view elevation bins (deg above the horizontal, seen from the person) for the perspective split
 ELEVATION_BINS_DEG = ((0.0, 20.0), (20.0, 40.0), (40.0, 90.01))
+MIN_CHARACTERS_FOR_CI = 3  # a bin with fewer gets no interval and is flagged (few_characters)
+RANGE_LEVELS = {"d50": 0.5, "d90": 0.9}
+KPT_LEVEL = 0.5  # range where half of the visible frames still give >= KPT_RANGE_MIN keypoints
+KPT_RANGE_MIN = 8
+INTENT_LEVEL = 0.5  # range where intent accuracy over answered characters falls below this
 
 
 def annotation_series(ann: dict) -> str:
@@ -104,6 +110,7 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
             "intent": r["intent"], "n_frames": n, "n_matched": nm,
             "detection_rate": nm / n if n else math.nan,
             "visible_keypoints": _nanmean(r["kpts"]),
+            "n_frames_kpts8": int(np.sum(np.asarray(r["kpts"]) >= KPT_RANGE_MIN)),
             "oks": _nanmean(r["oks"]),
             "distance_m": _nanmean(r["dist"]),
             "distance_min_m": float(np.nanmin(r["dist"])) if n and np.isfinite(r["dist"]).any() else math.nan,
@@ -169,6 +176,7 @@ def resort_rows(track_det: dict[int, int | None], dets_by_frame: dict[int, PoseD
             "sequence": int(s), "character_id": int(cid), "source": series, "intent": sub_intent,
             "n_frames": len(fs), "n_matched": len(alive), "detection_rate": len(alive) / len(fs),
             "visible_keypoints": _nanmean(kp), "oks": math.nan,
+            "n_frames_kpts8": int(np.sum(np.asarray(kp) >= KPT_RANGE_MIN)), "cluster_id": f"subject {cid}",
             "distance_m": geo_m if src == "geometry" else gt_m, "distance_source": src,
             "geometry_distance_m": geo_m,
             "distance_min_m": float(np.nanmin(dist)) if np.isfinite(dist).any() else math.nan,
@@ -187,20 +195,21 @@ def _series_of(rows: list[dict]) -> list[str]:
     return [s for s in SERIES_ORDER if s in present] + sorted(present - set(SERIES_ORDER))
 
 
-def intent_columns(sel: list[dict], rng: np.random.Generator, n_boot: int) -> dict:
-    """The intent columns of one bin's rows. ``intent_accuracy`` (with a bootstrap
-    interval), ``c10_mean`` and the c10 >= 0.8 columns are over the answered rows
+def intent_columns(sel: list[dict], weights: np.ndarray) -> dict:
+    """The intent columns of one bin's rows. ``intent_accuracy`` (with an interval from the
+    character resamples ``weights`` (B, len(sel))), ``c10_mean`` and the c10 >= 0.8 columns are over the answered rows
     (``intent_pred`` set); ``n_intent_abstained`` counts the rows the classifier's abstain
     rule left unanswered, ``intent_coverage`` = answered / (answered + abstained) and
     ``intent_accuracy_all_windows`` is the accuracy of the same rows with the rule off."""
-    ip = [(r["intent_pred"], r["intent"], r["c10"]) for r in sel if r.get("intent_pred") is not None]
+    answered = [i for i, r in enumerate(sel) if r.get("intent_pred") is not None]
+    ip = [(sel[i]["intent_pred"], sel[i]["intent"], sel[i]["c10"]) for i in answered]
     correct = np.array([p == t for p, t, _ in ip], float)
     c10 = np.array([c for _, _, c in ip], float)
     conf = np.isfinite(c10) & (c10 >= C10_CONFIDENT)
-    boot_i = bootstrap_means(correct, rng, n_boot)
     n_ab = sum(1 for r in sel if r.get("intent_abstained"))
     forced = [r["intent_pred_all_windows"] == r["intent"] for r in sel if r.get("intent_pred_all_windows")]
-    return {"intent_accuracy": _nanmean(correct), "intent_accuracy_ci": list(interval(boot_i)),
+    return {"intent_accuracy": _nanmean(correct),
+            "intent_accuracy_ci": _cluster_ci(correct, weights[:, answered], len(ip) < MIN_CHARACTERS_FOR_CI),
             "n_intent": len(ip), "n_intent_abstained": n_ab,
             "intent_coverage": len(ip) / (len(ip) + n_ab) if ip or n_ab else math.nan,
             "intent_accuracy_all_windows": _nanmean(np.array(forced, float)),
@@ -249,65 +258,196 @@ def intent_coverage_line(series_summary: dict, rule: dict | None) -> str | None:
     return f"{head}: {'; '.join(parts)}"
 
 
+
+
+def character_keys(rows: list[dict]) -> list[str]:
+    """The character each row belongs to, the unit the bootstrap resamples: a Park row is
+    one character in one sequence; a Resort row is one sequence of a clip's subject
+    (``cluster_id``), and a subject's sequences move together. A row without ids is a
+    character of its own."""
+    def key(i: int, r: dict) -> str:
+        if r.get("cluster_id") is not None:
+            return str(r["cluster_id"])
+        return f"{r.get('sequence', 0)}:{r.get('character_id', f'row {i}')}"
+    return [key(i, r) for i, r in enumerate(rows)]
+
+
 def bin_table(rows: list[dict], edges: np.ndarray, rng: np.random.Generator, n_boot: int = 1000,
               ap_fn: Callable[[float, float, str], dict | None] | None = None,
               threshold: float = 0.5) -> tuple[list[dict], dict]:
-    """Bin rows by ``distance_m`` and aggregate per bin and source series.
+    """Bin rows by ``distance_m`` and aggregate per bin and source series, and fit each
+    series' detection-vs-range curve (``evaluate.range_fit``).
 
-    Each bin/series entry: ``n_characters``, ``detection_rate`` (mean of the
-    characters' rates) and ``visible_keypoints`` (mean over characters matched at
-    least once) with bootstrap 95% intervals over characters, ``oks_ap`` from
-    ``ap_fn(lo_m, hi_m, series)``, and the intent columns. The summary gives, per
-    series, the range where the detection rate first drops below ``threshold`` with
-    a bootstrap interval (characters resampled within each bin).
+    One character-cluster bootstrap per series (``n_boot`` resamples of whole characters)
+    gives every interval: the bins' (``detection_rate`` mean of the characters' rates,
+    ``visible_keypoints`` mean over characters matched at least once, intent accuracy;
+    bins with fewer than ``MIN_CHARACTERS_FOR_CI`` characters get none and are flagged
+    ``few_characters``) and the summary's D50 / D90 (where the fitted rate falls through
+    0.5 / 0.9), keypoint range and intent range, each None with a note when the data
+    cannot place it. ``oks_ap`` comes from ``ap_fn(lo_m, hi_m, series)``.
     """
-    series = _series_of(rows)
-    k = len(edges) - 1
-    b_of = assign_bins([r["distance_m"] for r in rows], edges)
     table: list[dict] = []
+    b_of = assign_bins([r["distance_m"] for r in rows], edges)
     summary: dict = {"threshold": threshold, "series": {}, "n_boot": n_boot,
-                     "n_rows_outside_bins": int(np.sum(b_of < 0))}
-    for s in series:
-        boot_rates = np.full((n_boot, k), np.nan)
-        x_pos = np.full(k, np.nan)
-        rates = np.full(k, np.nan)
-        for bi in range(k):
-            lo, hi = float(edges[bi]), float(edges[bi + 1])
-            sel = [r for r, b in zip(rows, b_of) if b == bi and r["source"] == s]
-            det = np.array([r["detection_rate"] for r in sel], float)
-            kp = np.array([r["visible_keypoints"] for r in sel], float)
-            boot_d = bootstrap_means(det, rng, n_boot)
-            boot_k = bootstrap_means(kp, rng, n_boot)
-            boot_rates[:, bi] = boot_d
-            rates[bi] = _nanmean(det)
-            x_pos[bi] = _nanmean([r["distance_m"] for r in sel])
-            entry = {
-                "bin": bin_label(lo, hi), "lo_m": lo, "hi_m": hi, "series": s,
-                "n_characters": len(sel), "n_frames": int(sum(r["n_frames"] for r in sel)),
-                "mean_distance_m": x_pos[bi],
-                "detection_rate": rates[bi], "detection_rate_ci": list(interval(boot_d)),
-                "visible_keypoints": _nanmean(kp), "visible_keypoints_ci": list(interval(boot_k)),
-                "n_with_keypoints": int(np.isfinite(kp).sum()),
-                "oks_mean": _nanmean([r["oks"] for r in sel]),
-                "oks_ap": math.nan, "oks_ap50": math.nan,
-                **intent_columns(sel, rng, n_boot),
-            }
-            if ap_fn is not None and sel:
-                ap = ap_fn(lo, hi, s)
-                if ap is not None:
-                    entry["oks_ap"], entry["oks_ap50"] = ap["ap"], ap["ap50"]
-            table.append(entry)
-        first = next((i for i in range(k) if np.isfinite(rates[i])), None)
-        lower = float(edges[first]) if first is not None else None
-        rng_m = first_crossing(x_pos, rates, threshold, lower)
-        boot_x = np.array([first_crossing(x_pos, br, threshold, lower) for br in boot_rates])
-        never = int(np.sum(~np.isfinite(boot_x)))
-        summary["series"][s] = {
-            "drop_below_range_m": rng_m,
-            "drop_below_range_ci_m": list(interval(boot_x)) if never < n_boot else [math.nan, math.nan],
-            "n_boot_never_below": never,
-            "n_characters": int(sum(1 for r in rows if r["source"] == s)),
-            "detection_rate": _nanmean([r["detection_rate"] for r in rows if r["source"] == s]),
-            "intent": intent_summary([r for r in rows if r["source"] == s]),
-        }
+                     "n_rows_outside_bins": int(np.sum(b_of < 0)), "ci_level": range_fit.CI_LEVEL,
+                     "interval_method": "character-cluster bootstrap, expanded percentile interval"}
+    for s in _series_of(rows):
+        idx = [i for i, r in enumerate(rows) if r["source"] == s]
+        srows = [rows[i] for i in idx]
+        weights, scheme = range_fit.cluster_weights(character_keys(srows),
+                                                    [int(r.get("sequence", 0)) for r in srows], rng, n_boot)
+        sb = b_of[idx]
+        for bi in range(len(edges) - 1):
+            members = np.nonzero(sb == bi)[0]
+            table.append(_bin_entry(srows, members, weights, float(edges[bi]), float(edges[bi + 1]), s, ap_fn))
+        summary["series"][s] = series_summary(srows, weights, scheme, [e for e in table if e["series"] == s],
+                                              threshold)
     return table, summary
+
+
+def _bin_entry(srows: list[dict], members: np.ndarray, weights: np.ndarray, lo: float, hi: float, s: str,
+               ap_fn) -> dict:
+    """One bin of one series; intervals from the series' bootstrap ``weights`` (B, n_rows)."""
+    sel = [srows[i] for i in members]
+    w = weights[:, members]
+    det = np.array([r["detection_rate"] for r in sel], float)
+    kp = np.array([r["visible_keypoints"] for r in sel], float)
+    few = 0 < len(sel) < MIN_CHARACTERS_FOR_CI
+    entry = {
+        "bin": bin_label(lo, hi), "lo_m": lo, "hi_m": hi, "series": s,
+        "n_characters": len(sel), "n_frames": int(sum(r["n_frames"] for r in sel)), "few_characters": few,
+        "mean_distance_m": _nanmean([r["distance_m"] for r in sel]),
+        "detection_rate": _nanmean(det), "detection_rate_ci": _cluster_ci(det, w, few),
+        "visible_keypoints": _nanmean(kp), "visible_keypoints_ci": _cluster_ci(kp, w, few),
+        "n_with_keypoints": int(np.isfinite(kp).sum()),
+        "oks_mean": _nanmean([r["oks"] for r in sel]),
+        "oks_ap": math.nan, "oks_ap50": math.nan,
+        **intent_columns(sel, w),
+    }
+    if ap_fn is not None and sel:
+        ap = ap_fn(lo, hi, s)
+        if ap is not None:
+            entry["oks_ap"], entry["oks_ap50"] = ap["ap"], ap["ap50"]
+    return entry
+
+
+def cluster_means(values, weights: np.ndarray) -> np.ndarray:
+    """Mean of the finite ``values`` (n,) in each resample (B,): ``weights`` (B, n) say how
+    often each value is drawn; NaN where a resample draws none of them."""
+    v = np.asarray(values, float)
+    ok = np.isfinite(v)
+    w = weights[:, ok]
+    tot = w.sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(tot > 0, (w @ v[ok]) / tot, np.nan)
+
+
+def _cluster_ci(values, weights: np.ndarray, few: bool) -> list[float]:
+    """The interval of a bin mean over the character resamples; none for a bin of fewer
+    than ``MIN_CHARACTERS_FOR_CI`` characters (one or two characters cannot show a spread)."""
+    n = int(np.isfinite(np.asarray(values, float)).sum())
+    if few or n < MIN_CHARACTERS_FOR_CI:
+        return [math.nan, math.nan]
+    return range_fit.interval_of(cluster_means(values, weights), n)
+
+
+def series_summary(srows: list[dict], weights: np.ndarray, scheme: str, bins: list[dict],
+                   threshold: float = 0.5) -> dict:
+    """A series' fitted ranges: D50 / D90 of detection against log slant range, the
+    keypoint range (half the visible frames with >= 8 keypoints), the intent range, and
+    the pixel height at which detection reaches 0.5, each with its interval or a note;
+    the fit; and the sequences that would narrow the D50 interval to +-5 m."""
+    dist = _col(srows, "distance_m")
+    det = _curve(srows, weights, scheme, np.log(dist), _col(srows, "n_matched"))
+    out = {"n_characters": len(srows), "n_sequences": len({int(r.get("sequence", 0)) for r in srows})}
+    for name, est in det.ranges(RANGE_LEVELS, np.exp, what="the detection rate").items():
+        out.update(_range_fields(name, est, "m"))
+    out["fit"] = det.summary()
+    out["curve"] = _curve_points(det)
+    kpt = _curve(srows, weights, scheme, np.log(dist), _col(srows, "n_frames_kpts8"))
+    out.update(_range_fields("k8", kpt.ranges({"k8": KPT_LEVEL}, np.exp, what=(
+        f"the share of visible frames with >= {KPT_RANGE_MIN} of 17 keypoints"))["k8"], "m"))
+    out.update(_intent_range(srows, weights, scheme))
+    px = _curve(srows, weights, scheme, -np.log(_col(srows, "pixel_height")), _col(srows, "n_matched"))
+    out.update(_range_fields("h50", px.ranges({"h50": threshold}, lambda x: np.exp(-x), "px",
+                                              "the detection rate", ("largest", "smallest"))["h50"], "px"))
+    out["fit_pixel_height"] = px.summary("px", lambda x: np.exp(-x), range_fit.FIT_MODEL_PX)
+    out["sequences_for_5m"] = range_fit.sequences_for_target(out["d50_ci_m"], det.obs.n_clusters,
+                                                             out["n_sequences"])
+    out.update(_legacy_crossing(bins, weights, threshold))
+    out["detection_rate"] = _nanmean([r["detection_rate"] for r in srows])
+    out["intent"] = intent_summary(srows)
+    return out
+
+
+def _col(srows: list[dict], key: str) -> np.ndarray:
+    """A numeric column of the rows (n,), NaN where missing or None; never <= 0 for a log."""
+    v = np.array([_num(r.get(key)) for r in srows], float)
+    return np.where(v > 0, v, np.nan) if key in ("distance_m", "pixel_height") else v
+
+
+def _curve(srows: list[dict], weights: np.ndarray, scheme: str, x: np.ndarray, k: np.ndarray,
+           n: np.ndarray | None = None) -> range_fit.CurveFit:
+    """The fitted curve of ``k`` successes of ``n`` trials (default the rows' frames) per
+    row against the stimulus ``x`` (n_rows,)."""
+    n = _col(srows, "n_frames") if n is None else n
+    obs, keep = range_fit.observations(x, k, n, character_keys(srows))
+    return range_fit.CurveFit.of(obs, weights[:, keep], scheme)
+
+
+def _num(v) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _range_fields(name: str, est: dict, unit: str) -> dict:
+    """``{name}_{unit}``, ``{name}_ci_{unit}``, ``{name}_note``, ``{name}_bracket_{unit}``."""
+    return {f"{name}_{unit}": est["value"], f"{name}_ci_{unit}": est["ci"], f"{name}_note": est["note"],
+            f"{name}_bracket_{unit}": est["bracket"]}
+
+
+def _intent_range(srows: list[dict], weights: np.ndarray, scheme: str) -> dict:
+    """Where intent accuracy over the answered characters falls below 0.5 (one trial each)."""
+    answered = np.array([r.get("intent_pred") is not None for r in srows])
+    ok = np.array([float(r.get("intent_pred") == r.get("intent")) for r in srows])
+    fit = _curve(srows, weights, scheme, np.log(_col(srows, "distance_m")), ok, answered.astype(float))
+    if fit.fit is None:
+        return _range_fields("intent50", {"value": None, "ci": [None, None], "bracket": None,
+                                          "note": "no character was answered by an intent classifier"}, "m")
+    est = fit.ranges({"intent50": INTENT_LEVEL}, np.exp, what="intent accuracy")["intent50"]
+    return _range_fields("intent50", est, "m")
+
+
+def _curve_points(fit: range_fit.CurveFit, n: int = 40) -> dict | None:
+    """The fitted detection curve and its 95% band on ``n`` ranges over the data's span."""
+    if fit.fit is None:
+        return None
+    grid = np.linspace(fit.obs.x.min(), fit.obs.x.max(), n)
+    band = fit.band(grid)
+    if band is None:
+        return None
+    return {"range_m": np.exp(grid).round(3).tolist(), "p": band["p"].round(5).tolist(),
+            "lo": band["lo"].round(5).tolist(), "hi": band["hi"].round(5).tolist()}
+
+
+def _legacy_crossing(bins: list[dict], weights: np.ndarray, threshold: float) -> dict:
+    """The old estimator (linear interpolation between bin means, ``binning.first_crossing``),
+    kept one release so that readers of ``drop_below_range_m`` go on working: it draws
+    straight lines across empty bins and its intervals are too narrow; use ``d50_m``."""
+    x = np.array([_num(e["mean_distance_m"]) for e in bins])
+    r = np.array([_num(e["detection_rate"]) for e in bins])
+    first = next((i for i in range(len(bins)) if np.isfinite(r[i])), None)
+    lower = bins[first]["lo_m"] if first is not None else None
+    rng_m = first_crossing(x, r, threshold, lower)
+    return {"drop_below_range_m": rng_m, "drop_below_range_ci_m": [math.nan, math.nan],
+            "drop_below_range_deprecated": "bin-mean interpolation, kept for one release; its interval is no "
+                                           "longer computed: use d50_m and d50_ci_m"}
+
+
+def range_text(v: dict, name: str = "d50") -> str:
+    """``"D50 55 m [46, 61] (8 characters)"``, or the note when the data cannot place it:
+    ``"D50 not placed: 2 characters cannot place it: ..."``."""
+    r, ci = v.get(f"{name}_m"), v.get(f"{name}_ci_m") or [None, None]
+    n = (v.get("fit") or {}).get("n_characters", v.get("n_characters"))
+    if r is None:
+        return f"{name.upper()} not placed: {v.get(f'{name}_note') or 'no fit'}"
+    return f"{name.upper()} {r:.0f} m [{ci[0]:.0f}, {ci[1]:.0f}] ({n} characters)"

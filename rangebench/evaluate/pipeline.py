@@ -24,7 +24,14 @@ from rangebench.binning import parse_bins
 from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import IOU_MATCH
-from rangebench.evaluate.metrics import FrameMatch, annotation_series, bin_table, elevation_split, match_frames
+from rangebench.evaluate.metrics import (
+    FrameMatch,
+    annotation_series,
+    bin_table,
+    elevation_split,
+    match_frames,
+    range_text,
+)
 from rangebench.runfolder import (
     DETECTIONS,
     EVAL_MANIFEST,
@@ -322,11 +329,7 @@ def _summary_text(result: dict) -> str:
              f"tiles {result['tile_px']}/{result['overlap_px']} px at imgsz {result['imgsz']}, "
              f"stride {result['stride']} ({result['stride_note']})", ""]
     for s, v in result["summary"]["series"].items():
-        r, ci = v["drop_below_range_m"], v["drop_below_range_ci_m"]
-        txt = "never below 0.5 in the populated bins" if r is None else f"{r:.1f} m"
-        if r is not None and ci[0] is not None:
-            txt += f" (95% CI {ci[0]:.1f}-{ci[1]:.1f} m)"
-        lines.append(f"- {s}: detection rate drops below 0.5 at {txt}; {v['n_characters']} characters")
+        lines.append(f"- {s}: {range_text(v, 'd50')}; {range_text(v, 'd90')}")
     return "\n".join(lines)
 
 
@@ -495,15 +498,13 @@ def _write_outputs(run, out: Path, opts, result, scored: Scored, dets, frames, t
 
     rf.write_tracks(out, scored.tracks_doc)
     stride = int(opts.stride)
-    crossing = {s: v["drop_below_range_m"] for s, v in summary["series"].items()}
     park_figure(out / "figure.png", _plain(table),
                 title=f"{run.path.name}: {result['protocol']}, {Path(result['model']).name} ({det_cfg.backend}"
                       f"{'' if det_cfg.precision == 'auto' else ', ' + det_cfg.precision}), "
                       + (f"tiles {tile_cfg.tile_px}px @ {det_cfg.imgsz}" if tiler is None else
                          f"adaptive tiles ({tiler.cfg.goal} goal) @ {det_cfg.imgsz}"),
                 subtitle="" if stride == 1 else stride_note(stride),
-                intent_note=None if result["intent"] == "ok" else result["intent"], threshold_range=crossing,
-                threshold_ci={s: v["drop_below_range_ci_m"] for s, v in summary["series"].items()},
+                intent_note=None if result["intent"] == "ok" else result["intent"], fits=_plain(summary["series"]),
                 intent_footnote=_static_footnote(scored.rows), unmatched=_plain(result["unmatched"]),
                 intent_caption=_intent_caption(result))
     clock.lap("figure_s")

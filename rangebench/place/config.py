@@ -22,6 +22,16 @@ def default_bin_edges() -> np.ndarray:
     return parse_bins("10m")
 
 
+def placement_edges(range_m: tuple[float, float] | None = None) -> np.ndarray:
+    """The bins placement stratifies over: the default ones, or those clipped to
+    ``range_m`` ([lo, hi) m, its ends added as edges) when a study aims a sequence."""
+    e = default_bin_edges()
+    if range_m is None:
+        return e
+    lo, hi = range_m
+    return np.unique(np.r_[lo, e[(e > lo) & (e < hi)], hi])
+
+
 def bin_labels(edges=None) -> list[str]:
     """``["0-10", ..., "150-200", "200+"]``."""
     from rangebench.binning import bin_label
@@ -35,6 +45,13 @@ def bin_index(distance_m, edges=None) -> np.ndarray:
     from rangebench.binning import assign_bins
 
     return assign_bins(distance_m, default_bin_edges() if edges is None else np.asarray(edges, float))
+
+
+def _checked_range(range_m) -> tuple[float, float]:
+    lo, hi = (float(v) for v in range_m)
+    if not (0 <= lo < hi):
+        raise field_error("range_m", f"expected 0 <= lo < hi metres, got {lo:g},{hi:g}")
+    return (lo, hi)
 
 
 def _check_choice(field: str, value, allowed) -> None:
@@ -69,6 +86,8 @@ class PlaceConfig:
     motions: str | None = None
     # deal "none" (not signalling: walking, idling, ...) to avatars as an eleventh intent
     with_none: bool = False
+    # Park: place characters only at slant ranges in [lo, hi) m (an adaptive study aims its next sequence)
+    range_m: tuple[float, float] | None = None
 
     def __post_init__(self):
         if self.characters < 1:
@@ -86,6 +105,8 @@ class PlaceConfig:
             raise field_error("resort_intents", f"expected 1..{most}, got {self.resort_intents}")
         if not self.resort_seconds > 0:
             raise field_error("resort_seconds", f"expected > 0, got {self.resort_seconds}")
+        if self.range_m is not None:
+            object.__setattr__(self, "range_m", _checked_range(self.range_m))
         if self.size is not None:
             w, h = self.size
             if w < 64 or h < 64 or w % 2 or h % 2:
@@ -95,7 +116,8 @@ class PlaceConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["size"] = list(self.size) if self.size else None
-        for k, off in (("motions", None), ("with_none", False)):
+        d["range_m"] = list(self.range_m) if self.range_m else None
+        for k, off in (("motions", None), ("with_none", False), ("range_m", None)):
             if d[k] == off:
                 del d[k]  # runs without these options keep their fingerprint
         return d

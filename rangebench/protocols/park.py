@@ -11,7 +11,7 @@ import numpy as np
 from rangebench.errors import file_error
 from rangebench.evaluate.metrics import match_frames, park_rows
 from rangebench.evaluate.pipeline import Scored, Tracked
-from rangebench.place.config import default_bin_edges
+from rangebench.place.config import placement_edges
 from rangebench.place.jobs import Job, PlacePlan
 from rangebench.place.motion_source import placement_intents
 from rangebench.place.plan import IntentDealer, PlanState, SequenceSpan, plan_sequence, sequence_spans
@@ -24,7 +24,7 @@ from rangebench.types import Placement
 def plan_placements(scene, cfg, spans: list[SequenceSpan], cutouts: list[dict]) -> list[list[Placement]]:
     """Placements of every sequence, drawn from ``cfg.seed`` alone."""
     rng = np.random.default_rng([cfg.seed, 0x504C4143])  # "PLAC": a stream of its own
-    edges = default_bin_edges()
+    edges = placement_edges(cfg.range_m)
     state = PlanState(np.zeros(len(edges) - 1, np.int64))
     dealer = IntentDealer(rng, placement_intents(cfg))
     return [plan_sequence(scene, s, cfg.characters, cfg.cutouts, cutouts, dealer, state, rng, edges) for s in spans]

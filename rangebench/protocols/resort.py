@@ -182,6 +182,8 @@ class Resort(Protocol):
 
     def plan(self, scene, cfg, cutouts: list[dict]) -> PlacePlan:
         """One clip per intent on one global frame index, the subject walking its path."""
+        if cfg.range_m is not None:
+            raise field_error("range_m", "applies to Park scenes (placed characters), not to Resort's walking subject")
         n, per_clip, subjects = plan_subjects(cfg, scene)
         L = cfg.sequence_length or scene.sequence_length
         jobs = [_clip_job(k, n, per_clip, L, p, path, len(subjects)) for k, (p, path) in enumerate(subjects)]

@@ -12,7 +12,7 @@ import numpy as np
 
 from rangebench.types import PoseDetections
 
-METRICS_CSV_COLUMNS = ("bin", "lo_m", "hi_m", "series", "n_characters", "n_frames", "mean_distance_m",
+METRICS_CSV_COLUMNS = ("bin", "lo_m", "hi_m", "series", "n_characters", "few_characters", "n_frames", "mean_distance_m",
                        "detection_rate", "detection_rate_ci", "visible_keypoints", "visible_keypoints_ci",
                        "n_with_keypoints", "oks_mean", "oks_ap", "oks_ap50", "intent_accuracy",
                        "intent_accuracy_ci", "n_intent", "c10_mean", "acc_at_c10_0.8", "coverage_c10_0.8",
@@ -31,7 +31,7 @@ def metrics_csv(table: list[dict]) -> str:
     for e in table:
         row = []
         for c in METRICS_CSV_COLUMNS:
-            vals = e[c] if c.endswith("_ci") else [e[c]]
+            vals = e[c] if c.endswith("_ci") else [e.get(c)]
             row += ["" if v is None or (isinstance(v, float) and not math.isfinite(v)) else
                     (f"{v:.6g}" if isinstance(v, float) else v) for v in vals]
         w.writerow(row)

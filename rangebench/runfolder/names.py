@@ -12,4 +12,5 @@ METRICS_CSV = "metrics.csv"
 METRICS_JSON = "metrics.json"
 EVAL_MANIFEST = "eval_manifest.json"
 REPLAY = "replay.json"
+STUDY = "study.json"  # an adaptive range study's plan, steps and stopping reason (its own folder)
 SEGMENTS = ".segments"  # an unfinished place run's finished sequences (removed when it completes)

@@ -20,6 +20,7 @@ from rangebench.runfolder.names import (
     METRICS_JSON,
     PLACEMENTS,
     REPLAY,
+    STUDY,
     TRACKS,
 )
 from rangebench.types import CameraModel, CameraPose
@@ -78,6 +79,10 @@ def write_metrics(folder: Path, result: dict, rows: list[dict], table: list[dict
 
 def write_eval_manifest(folder: Path, doc: dict) -> None:
     runio.write_json_atomic(Path(folder) / EVAL_MANIFEST, doc)
+
+
+def write_study(folder: Path, doc: dict) -> None:
+    runio.write_json_atomic(Path(folder) / STUDY, doc)
 
 
 def write_replay(folder: Path, doc: dict) -> None:

@@ -35,14 +35,16 @@ def _no_intent_text(bins: list[dict]) -> str:
 
 
 def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle: str = "",
-                intent_note: str | None = "no intent model", threshold_range: dict | None = None,
-                threshold_ci: dict | None = None, intent_footnote: str | None = None,
+                intent_note: str | None = "no intent model", fits: dict | None = None,
+                intent_footnote: str | None = None,
                 unmatched: dict | None = None, intent_caption: str | None = None) -> Path:
     """Three panels like the paper's Park figure: detection rate, visible keypoints and
     intent accuracy per distance bin, one line per source series with 95% bootstrap
-    intervals; empty bins are gaps. ``subtitle``: e.g. the stride note. ``threshold_range``: series -> range (m) where the
-    detection rate drops below 0.5, drawn as a marker on the first panel and, with its
-    95% interval from ``threshold_ci`` (series -> [lo, hi]), named in the legend;
+    intervals; empty bins are gaps, bins of fewer than 3 characters hollow (no interval).
+    ``subtitle``: e.g. the stride note. ``fits``: series -> eval's series summary
+    (``d50_m``, ``d50_ci_m``, ``d90_m``, ``d90_ci_m``, ``curve``): the fitted detection
+    curve with its 95% band on the first panel, D50 / D90 markers with interval whiskers,
+    and the D50 named in the legend;
     ``intent_footnote``: a line under the intent panel (e.g. why a series has no intent).
     ``unmatched``: eval's unmatched-detections summary (``evaluate.unmatched``), drawn as a fourth panel.
     ``intent_caption`` names the intent classifier (what it is, its classes, what it was
@@ -73,8 +75,8 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
             err = np.where(np.isfinite(err), err, 0)
             n_tot = int(np.sum([b["n_characters"] for b in bins if b["series"] == s]))
             ax.errorbar(x + off, v, yerr=err, color=color, marker=marker, ms=5, lw=1.6, capsize=3,
-                        label=f"{name} (n={n_tot}{_d50_text(s, threshold_range, threshold_ci)})")
-            mark_single_bins(ax, x + off, v, n, color, marker)
+                        label=f"{name} (n={n_tot}{_d50_text(s, fits)})")
+            mark_few_bins(ax, x + off, v, n, color, marker)
         ax.set_xticks(x, labels, rotation=45, ha="right")
         ax.set_xlim(-0.6, len(labels) - 0.4)
         ax.set_xlabel("slant range to the foot point (m)")
@@ -107,7 +109,8 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
                              va="top", transform=axes[0].get_xaxis_transform())
     axes[0].text(1.0, 1.01, "n per bin", fontsize=7, ha="right", va="bottom", color="0.4",
                  transform=axes[0].transAxes)
-    d50_markers(axes[0], threshold_range or {}, bins)
+    fitted_curves(axes[0], fits or {}, bins)
+    d50_markers(axes[0], fits or {}, bins)
     handles, names = axes[0].get_legend_handles_labels()
     handles, names = handles + fp_legend[0], names + fp_legend[1]
     handles, names = handles + _key_handles(axes), names + [h.get_label() for h in _key_handles(axes)]
@@ -120,30 +123,59 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
     return Path(path)
 
 
-def mark_single_bins(ax, x, v, n, color, marker):
-    """Redraw the markers of bins with one character hollow: a point without statistical
-    weight must look like one. Returns the Line2D (None when no bin has n = 1)."""
-    one = (np.asarray(n) == 1) & np.isfinite(v)
-    if not one.any():
+FEW_CHARACTERS = 3  # bins with fewer characters are drawn hollow: they carry no interval
+
+
+def mark_few_bins(ax, x, v, n, color, marker):
+    """Redraw the markers of bins with fewer than ``FEW_CHARACTERS`` characters hollow: a
+    point without statistical weight must look like one. Returns the Line2D (None when
+    there is no such bin)."""
+    few = (np.asarray(n) < FEW_CHARACTERS) & np.isfinite(v)
+    if not few.any():
         return None
-    return ax.plot(np.asarray(x)[one], np.asarray(v)[one], ls="none", marker=marker, ms=6, mfc="white", mec=color,
-                   mew=1.4, zorder=3, gid="n1")[0]
+    return ax.plot(np.asarray(x)[few], np.asarray(v)[few], ls="none", marker=marker, ms=6, mfc="white", mec=color,
+                   mew=1.4, zorder=3, gid="few")[0]
 
 
-def d50_markers(ax, threshold_range: dict, bins: list[dict]) -> list:
-    """One ▼ per series at the range where its detection rate drops below 0.5, on the
-    0.5 line at its fractional bin position, labelled ``"54 m"`` in the series colour.
-    Labels that would overlap are stacked upwards (checked with the renderer's text
-    bounding boxes), so close ranges stay readable. Returns the label Text objects."""
-    texts = []
-    for s, r in sorted(threshold_range.items(), key=lambda kv: (kv[1] is None, kv[1] or 0.0)):
-        if r is None or not np.isfinite(r):
+def fitted_curves(ax, fits: dict, bins: list[dict]) -> list:
+    """Each series' fitted detection curve (``curve`` of its summary) with its 95% band,
+    on the categorical bin axis. Returns the curve lines."""
+    lines = []
+    for s, v in fits.items():
+        c = (v or {}).get("curve")
+        if not c:
             continue
-        pos = _range_to_x(r, bins)
         color = SERIES_STYLE.get(s, ("tab:gray",))[0]
-        ax.plot([pos], [0.5], marker="v", color=color, ms=10, ls="none", gid="d50")
-        texts.append(ax.annotate(f"{r:.0f} m", (pos, 0.5), textcoords="offset points", xytext=(4, 6), color=color,
-                                 fontsize=9))
+        xs = [_range_to_x(r, bins) for r in c["range_m"]]
+        ax.fill_between(xs, c["lo"], c["hi"], color=color, alpha=0.13, lw=0, gid="band")
+        lines.append(ax.plot(xs, c["p"], color=color, lw=1.1, ls="-", alpha=0.8, gid="fit")[0])
+    return lines
+
+
+def d50_markers(ax, fits: dict, bins: list[dict]) -> list:
+    """Per series a ▼ at its D50 on the 0.5 line and a ▽ at its D90 on the 0.9 line, each
+    with its interval as a whisker, at their fractional bin positions; the D50 is
+    labelled ``"54 m"`` in the series colour. Labels that would overlap are stacked
+    upwards (checked with the renderer's text bounding boxes), so close ranges stay
+    readable. ``fits``: series -> summary with ``d50_m``/``d50_ci_m``/``d90_m``/``d90_ci_m``.
+    Returns the label Text objects."""
+    texts = []
+    for s, v in sorted(fits.items(), key=lambda kv: (kv[1].get("d50_m") is None, kv[1].get("d50_m") or 0.0)):
+        color = SERIES_STYLE.get(s, ("tab:gray",))[0]
+        for key, level, marker in (("d90", 0.9, "v"), ("d50", 0.5, "v")):
+            r = v.get(f"{key}_m")
+            if r is None or not np.isfinite(r):
+                continue
+            pos = _range_to_x(r, bins)
+            lo, hi = v.get(f"{key}_ci_m") or [None, None]
+            if lo is not None and hi is not None:
+                ax.plot([_range_to_x(lo, bins), _range_to_x(hi, bins)], [level, level], color=color, lw=2.2,
+                        alpha=0.7, solid_capstyle="butt", gid=f"{key}_ci")
+            ax.plot([pos], [level], marker=marker, color=color, mfc=color if key == "d50" else "white", ms=10,
+                    ls="none", gid=key)
+            if key == "d50":
+                texts.append(ax.annotate(f"{r:.0f} m", (pos, 0.5), textcoords="offset points", xytext=(4, 6),
+                                         color=color, fontsize=9))
     _unoverlap(ax.figure, texts)
     return texts
 
@@ -168,28 +200,38 @@ def _unoverlap(fig, texts, pad_pt: float = 2.0) -> None:
 
 
 def _key_handles(axes) -> list:
-    """Legend entries for the figure's marks that are not series: the D50 ▼ and hollow n = 1 markers."""
+    """Legend entries for the figure's marks that are not series: the fitted curve, the
+    D50/D90 ▼ and the hollow few-character markers."""
     from matplotlib.lines import Line2D
 
     out = []
     gids = {ln.get_gid() for ax in axes for ln in ax.get_lines()}
+    if "fit" in gids:
+        out.append(Line2D([], [], color="0.3", lw=1.1, label="fitted logistic curve of detection vs log range, "
+                                                             "95% band (character-cluster bootstrap)"))
     if "d50" in gids:
         out.append(Line2D([], [], ls="none", marker="v", color="0.3", ms=8,
-                          label="range where the detection rate drops below 0.5"))
-    if "n1" in gids:
+                          label="D50 (filled) / D90 (open) from the fit, bar: 95% interval"))
+    if "few" in gids:
         out.append(Line2D([], [], ls="none", marker="o", mfc="white", mec="0.3", ms=6,
-                          label="hollow: one character in the bin"))
+                          label="hollow: fewer than 3 characters in the bin (no interval)"))
     return out
 
 
-def _d50_text(series: str, ranges: dict | None, cis: dict | None) -> str:
-    """``", D50 62 m [55-70]"``: where the series' detection rate drops below 0.5."""
-    r = (ranges or {}).get(series)
-    if r is None or not np.isfinite(r):
-        return ", D50 not reached" if ranges else ""
-    ci = (cis or {}).get(series) or [None, None]
-    ok = all(v is not None and np.isfinite(v) for v in ci)
-    return f", D50 {r:.0f} m" + (f" [{ci[0]:.0f}-{ci[1]:.0f}]" if ok else "")
+def _d50_text(series: str, fits: dict | None) -> str:
+    """``", D50 62 m [55, 70]"``, or ``", D50 not placed (57-183 m)"`` when the data only bracket it."""
+    if not fits or series not in fits:
+        return ""
+    v = fits[series]
+    r, ci = v.get("d50_m"), v.get("d50_ci_m") or [None, None]
+    if r is not None and np.isfinite(r):
+        return f", D50 {r:.0f} m" + (f" [{ci[0]:.0f}, {ci[1]:.0f}]" if None not in ci else "")
+    br = v.get("d50_bracket_m") or [None, None]
+    if br[0] is not None and br[1] is not None:
+        return f", D50 not placed ({br[0]:.0f}-{br[1]:.0f} m)"
+    if br[0] is not None:
+        return f", D50 beyond {br[0]:.0f} m"
+    return f", D50 before {br[1]:.0f} m" if br[1] is not None else ", D50 not placed"
 
 
 def unmatched_panel(ax, fp_bins: list[dict], labels: list[str], overall: dict) -> tuple[list, list[str]]:
