@@ -219,3 +219,38 @@ def test_compare_draws_two_evaluated_runs_labelled_by_what_produced_them(evaluat
     r = run_cli("compare", a, b, "--out", tmp_path / "x.png", timeout=120)
     assert r.returncode == 1 and str(b / "metrics.json") in r.stderr and "--bins" in r.stderr
     assert r.stderr.strip().count("\n") == 0 and not (tmp_path / "x.png").exists()
+
+
+def test_terminal_tables_fit_80_columns_and_print_intervals():
+    import io
+
+    from rich.console import Console
+
+    from rangebench.commands.eval_ import bin_tables, range_lines
+
+    def entry(lab, lo, n, series):
+        few = n < 3
+        return {"bin": lab, "lo_m": lo, "hi_m": lo + 10, "series": series, "n_characters": n, "few_characters": few,
+                "detection_rate": 0.9412, "detection_rate_ci": [None, None] if few else [0.8823, 0.9934],
+                "visible_keypoints": 12.34, "visible_keypoints_ci": [None, None] if few else [10.12, 14.56],
+                "oks_ap": 0.5123, "n_intent": 3, "n_intent_abstained": 1, "intent_accuracy": 0.6667}
+    bins = [entry("100-120", 100, 5, "rendered cutout"), entry("120-150", 120, 2, "rendered cutout")]
+    console = Console(width=80, file=io.StringIO(), record=True)
+    for t in bin_tables(bins):
+        console.print(t)
+    text = console.export_text()
+    assert max(len(line) for line in text.splitlines()) <= 80 and "…" not in text
+    assert "0.94 [0.88, 0.99]" in text and "12.3 [10.1, 14.6]" in text and "0.67 (3/4)" in text
+    assert " 2* " in text and "; * fewer than 3 characters: no interval" in text
+    s = {"avatar": {"d50_m": 55.2, "d50_ci_m": [46.1, 61.3], "d90_m": 47.0, "d90_ci_m": [41.0, 53.0],
+                    "fit": {"n_characters": 8}, "k8_m": None, "k8_note": "the share ... before it",
+                    "h50_px": 98.4, "h50_ci_px": [91.0, 104.0], "sequences_for_5m": 5},
+         "real cutout": {"d50_m": None, "d50_note": "2 characters cannot place it: ...", "d90_m": None,
+                         "d90_note": "the detection rate is below 0.9 already ...", "fit": {"n_characters": 2}}}
+    lines = range_lines(s)
+    assert "  avatar: D50 55 m [46, 61] (8 characters); D90 47 m [41, 53] (8 characters)" in lines
+    assert "  avatar: 8 characters give +-8 m; about 5 sequences in all would give +-5 m (half-width taken as " \
+           "1/sqrt(characters))" in lines
+    assert any(line.startswith("  avatar: detection 0.5 at a person height of 98 px [91, 104]") for line in lines)
+    assert "  real cutout: D50 not placed: 2 characters cannot place it: ...; D90 not placed: the detection rate " \
+           "is below 0.9 already ..." in lines

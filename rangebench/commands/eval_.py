@@ -84,13 +84,14 @@ def bin_tables(bins: list[dict]) -> list[Table]:
         rows = [e for e in bins if e["series"] == s and e["n_characters"]]
         t = Table(title=f"{s}: by distance bin (95% intervals, characters resampled)", title_justify="left",
                   box=box.SIMPLE_HEAD, pad_edge=False)
-        for col in ("bin m", "n", "detection rate", "kpts > 0.5", "OKS AP", "intent (ans./n)"):
+        for col in ("bin m", "n", "detection rate", "kpts > 0.5", "OKS AP", "intent"):
             t.add_column(col, justify="right", no_wrap=True)
         for e in rows:
             t.add_row(e["bin"], f"{e['n_characters']}{'*' if e.get('few_characters') else ''}",
                       _ci(e, "detection_rate"), _ci(e, "visible_keypoints", 1), _f(e["oks_ap"], 3), _intent_cell(e))
-        if any(e.get("few_characters") for e in rows):
-            t.caption, t.caption_justify = "* fewer than 3 characters: no interval", "left"
+        t.caption = "intent: accuracy (answered / scored)" + (
+            "; * fewer than 3 characters: no interval" if any(e.get("few_characters") for e in rows) else "")
+        t.caption_justify = "left"
         tables.append(t)
     return tables
 
@@ -108,6 +109,10 @@ def range_lines(series: dict) -> list[str]:
         lines.append(f"  {s}: >= 8 of 17 keypoints in half the frames to "
                      + (f"{k8:.0f} m [{v['k8_ci_m'][0]:.0f}, {v['k8_ci_m'][1]:.0f}]" if k8 is not None
                         else f"(not placed: {v.get('k8_note')})"))
+        h50 = v.get("h50_px")
+        if h50 is not None:
+            lines.append(f"  {s}: detection 0.5 at a person height of {h50:.0f} px "
+                         f"[{v['h50_ci_px'][0]:.0f}, {v['h50_ci_px'][1]:.0f}] (the number that transfers between cameras)")
         n, more = (v.get("fit") or {}).get("n_characters", 0), v.get("sequences_for_5m")
         if n < 20 and more is not None and v.get("d50_ci_m", [None])[0] is not None:
             half = (v["d50_ci_m"][1] - v["d50_ci_m"][0]) / 2
