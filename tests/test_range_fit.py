@@ -50,11 +50,11 @@ def _old_estimate(rng, d, k, n, n_boot):
 @pytest.mark.parametrize("n_chars", [8, 40])
 def test_d50_interval_covers_the_true_d50(n_chars):
     """200 simulated studies of a known logistic curve. Measured (seed 1, 400 resamples):
-    with 8 characters the D50 is placed in ~86% of studies and its interval covers 60 m in
-    ~96% of those (the bracket given otherwise holds it in most of the rest); with 40
-    characters it is placed every time and covers in ~94%. The old estimator (bin means
-    interpolated, characters resampled within bins) covers in only ~19% (8 characters) and
-    ~74% (40) of the same draws."""
+    with 8 characters the D50 is placed in 172 of 200 studies and its interval covers 60 m
+    in 97.7% of those (97.0% of all 200 counting the bracket given when it is not placed);
+    with 40 characters it is placed every time and covers in 92.5%. The old estimator (bin
+    means interpolated, characters resampled within bins) covers in only 16% (8
+    characters) and 75.5% (40) of the same draws."""
     rng = np.random.default_rng(1)
     placed = covered = covered_or_bracketed = old_covered = 0
     for _ in range(200):

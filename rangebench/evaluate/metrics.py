@@ -197,8 +197,8 @@ def _series_of(rows: list[dict]) -> list[str]:
 
 def intent_columns(sel: list[dict], weights: np.ndarray) -> dict:
     """The intent columns of one bin's rows. ``intent_accuracy`` (with an interval from the
-    character resamples ``weights`` (B, len(sel))), ``c10_mean`` and the c10 >= 0.8 columns are over the answered rows
-    (``intent_pred`` set); ``n_intent_abstained`` counts the rows the classifier's abstain
+    character resamples ``weights`` (B, len(sel))), ``c10_mean`` and the c10 >= 0.8
+    columns are over the answered rows (``intent_pred`` set); ``n_intent_abstained`` counts the rows the classifier's abstain
     rule left unanswered, ``intent_coverage`` = answered / (answered + abstained) and
     ``intent_accuracy_all_windows`` is the accuracy of the same rows with the rule off."""
     answered = [i for i, r in enumerate(sel) if r.get("intent_pred") is not None]
@@ -256,8 +256,6 @@ def intent_coverage_line(series_summary: dict, rule: dict | None) -> str | None:
     head = (f"a character is not answered when all its windows have {rule_text(rule)}" if rule
             else "no abstain rule: every character with a window is answered")
     return f"{head}: {'; '.join(parts)}"
-
-
 
 
 def character_keys(rows: list[dict]) -> list[str]:
