@@ -212,3 +212,20 @@ def test_compare_a_run_with_itself_and_with_a_further_seeing_one():
     e = _metrics_doc("/runs/e", [57.1, 183.1], [0.67, 0.0])
     n = d50_difference(a, e, "avatar")
     assert n["diff_m"] is None and "e's D50 is not placed" in n["note"]
+
+
+def test_series_difference_in_one_run():
+    """A second series seeing ~15 m further: its D50 minus the avatars' is positive with an
+    interval; an unplaceable series gives no number and says which."""
+    from rangebench.commands.eval_ import difference_lines
+
+    far = [dict(r, source="real cutout", character_id=100 + i)
+           for i, r in enumerate(_rows([x + 15 for x in D12], R12))]
+    _, summary = bin_table(_rows(D12, R12) + far, parse_bins("10m"), np.random.default_rng(0), n_boot=300)
+    (d,) = summary["series_differences"]
+    assert (d["a"], d["b"]) == ("avatar", "real cutout") and 10 < d["d50_diff_m"] < 20
+    assert d["d50_diff_ci_m"][0] < d["d50_diff_m"] < d["d50_diff_ci_m"][1] and d["d50_diff_ci_m"][0] > 0
+    assert difference_lines(summary)[0].startswith("  D50 real cutout - avatar: +1")
+    two = [dict(r, source="real cutout", character_id=200 + i) for i, r in enumerate(_rows([57.1, 183.1], [0.67, 0]))]
+    _, summary = bin_table(_rows(D12, R12) + two, parse_bins("10m"), np.random.default_rng(0), n_boot=300)
+    assert summary["series_differences"][0]["note"] == "real cutout's D50 is not placed"

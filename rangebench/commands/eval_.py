@@ -65,7 +65,7 @@ def print_result(r: dict) -> None:
         c.print("[yellow]no ground-truth characters in the evaluated frames: nothing to bin[/]")
     for t in bin_tables(r["bins"]):
         c.print(t)
-    for line in range_lines(r["summary"]["series"]):
+    for line in range_lines(r["summary"]["series"]) + difference_lines(r["summary"]):
         c.print(line, highlight=False, markup=False, soft_wrap=True)
     if r.get("unmatched"):
         c.print(unmatched_table(r["unmatched"]))
@@ -118,6 +118,19 @@ def range_lines(series: dict) -> list[str]:
             half = (v["d50_ci_m"][1] - v["d50_ci_m"][0]) / 2
             lines.append(f"  {s}: {n} characters give +-{half:.0f} m; about {more} sequences in all would give "
                          f"+-5 m (half-width taken as 1/sqrt(characters))")
+    return lines
+
+
+def difference_lines(summary: dict) -> list[str]:
+    """``"  D50 real cutout - avatar: -4 m [-15, +6] (unpaired: different characters)"``."""
+    lines = []
+    for d in summary.get("series_differences", []):
+        head = f"  D50 {d['b']} - {d['a']}: "
+        if d["d50_diff_m"] is None:
+            lines.append(head + f"not placed ({d['note']})")
+        else:
+            lo, hi = d["d50_diff_ci_m"]
+            lines.append(head + f"{d['d50_diff_m']:+.0f} m [{lo:+.0f}, {hi:+.0f}] (unpaired: different characters)")
     return lines
 
 

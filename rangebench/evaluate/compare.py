@@ -147,15 +147,7 @@ def d50_difference(ma: dict, mb: dict, series: str, n_boot: int = 1000, seed: in
     wa, _ = range_fit.cluster_weights(character_keys(ra), [int(r.get("sequence", 0)) for r in ra], rng, n_boot)
     wb = wa if out["paired"] else range_fit.cluster_weights(
         character_keys(rb), [int(r.get("sequence", 0)) for r in rb], rng, n_boot)[0]
-    (pa, ba), (pb, bb) = (_detection_fit(rows, w).crossings(0.5) for rows, w in ((ra, wa), (rb, wb)))
-    with np.errstate(invalid="ignore"):
-        diff = np.exp(bb) - np.exp(ba)
-    lo, hi = range_fit.interval_of(np.where(np.isnan(diff), np.inf, diff), min(len(ra), len(rb)))
-    if not all(map(math.isfinite, (pa, pb, lo, hi))):
-        why = [f"{n}'s D50 is not placed" for n, p in ((out["a"], pa), (out["b"], pb)) if not math.isfinite(p)]
-        return dict(out, note="; ".join(why) or f"in {np.mean(~np.isfinite(diff)):.0%} of the resamples a D50 does not "
-                                                 "fall within the data, so the interval is open")
-    return dict(out, diff_m=float(math.exp(pb) - math.exp(pa)), diff_ci_m=[float(lo), float(hi)])
+    return dict(out, **range_fit.crossing_difference(_detection_fit(ra, wa), _detection_fit(rb, wb)))
 
 
 def difference_text(d: dict) -> str:

@@ -286,6 +286,7 @@ def bin_table(rows: list[dict], edges: np.ndarray, rng: np.random.Generator, n_b
     """
     table: list[dict] = []
     b_of = assign_bins([r["distance_m"] for r in rows], edges)
+    fits: dict[str, range_fit.CurveFit] = {}
     summary: dict = {"threshold": threshold, "series": {}, "n_boot": n_boot,
                      "n_rows_outside_bins": int(np.sum(b_of < 0)), "ci_level": range_fit.CI_LEVEL,
                      "interval_method": "character-cluster bootstrap, expanded percentile interval"}
@@ -298,9 +299,28 @@ def bin_table(rows: list[dict], edges: np.ndarray, rng: np.random.Generator, n_b
         for bi in range(len(edges) - 1):
             members = np.nonzero(sb == bi)[0]
             table.append(_bin_entry(srows, members, weights, float(edges[bi]), float(edges[bi + 1]), s, ap_fn))
-        summary["series"][s] = series_summary(srows, weights, scheme, [e for e in table if e["series"] == s],
-                                              threshold)
+        summary["series"][s], fits[s] = series_summary(srows, weights, scheme,
+                                                       [e for e in table if e["series"] == s], threshold)
+    summary["series_differences"] = series_differences(fits, summary["series"])
     return table, summary
+
+
+def series_differences(fits: dict[str, range_fit.CurveFit], series: dict[str, dict]) -> list[dict]:
+    """D50 of every later series minus the first's (avatar minus real cutout reads as
+    ``real cutout - avatar``), unpaired: different characters, resampled independently.
+    ``[{"a", "b", "d50_diff_m", "d50_diff_ci_m", "note"}]``."""
+    names = list(fits)
+    out = []
+    for b in names[1:]:
+        a = names[0]
+        d = {"a": a, "b": b, "d50_diff_m": None, "d50_diff_ci_m": [None, None], "note": None}
+        unplaced = [f"{n}'s D50 is not placed" for n in (a, b) if series[n]["d50_m"] is None]
+        if unplaced:
+            out.append(dict(d, note="; ".join(unplaced)))
+            continue
+        diff = range_fit.crossing_difference(fits[a], fits[b])
+        out.append(dict(d, d50_diff_m=diff["diff_m"], d50_diff_ci_m=diff["diff_ci_m"], note=diff["note"]))
+    return out
 
 
 def _bin_entry(srows: list[dict], members: np.ndarray, weights: np.ndarray, lo: float, hi: float, s: str,
@@ -350,11 +370,12 @@ def _cluster_ci(values, weights: np.ndarray, few: bool) -> list[float]:
 
 
 def series_summary(srows: list[dict], weights: np.ndarray, scheme: str, bins: list[dict],
-                   threshold: float = 0.5) -> dict:
+                   threshold: float = 0.5) -> tuple[dict, range_fit.CurveFit]:
     """A series' fitted ranges: D50 / D90 of detection against log slant range, the
     keypoint range (half the visible frames with >= 8 keypoints), the intent range, and
     the pixel height at which detection reaches 0.5, each with its interval or a note;
-    the fit; and the sequences that would narrow the D50 interval to +-5 m."""
+    the fit; and the sequences that would narrow the D50 interval to +-5 m. Returns the
+    summary and the detection curve's fit."""
     dist = _col(srows, "distance_m")
     det = _curve(srows, weights, scheme, np.log(dist), _col(srows, "n_matched"))
     out = {"n_characters": len(srows), "n_sequences": len({int(r.get("sequence", 0)) for r in srows})}
@@ -375,7 +396,7 @@ def series_summary(srows: list[dict], weights: np.ndarray, scheme: str, bins: li
     out.update(_legacy_crossing(bins, weights, threshold))
     out["detection_rate"] = _nanmean([r["detection_rate"] for r in srows])
     out["intent"] = intent_summary(srows)
-    return out
+    return out, det
 
 
 def _col(srows: list[dict], key: str) -> np.ndarray:

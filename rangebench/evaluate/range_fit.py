@@ -298,3 +298,22 @@ def sequences_for_target(ci: list, n_clusters: int, n_sequences: int,
     half = (ci[1] - ci[0]) / 2.0
     need_chars = n_clusters * (half / half_width_m) ** 2
     return max(n_sequences, int(math.ceil(need_chars / (n_clusters / n_sequences))))
+
+
+def crossing_difference(fit_a: CurveFit, fit_b: CurveFit, level: float = 0.5) -> dict:
+    """Where ``fit_b``'s curve falls through ``level`` minus where ``fit_a``'s does, in
+    metres (both fitted on log range), with its interval over the refits: row i of one
+    pairs with row i of the other, so give both the same resamples when they hold the same
+    characters (paired) and independent ones otherwise. ``{"diff_m", "diff_ci_m",
+    "note"}``; ``diff_m`` None with the note when either crossing or the interval is open."""
+    (pa, ba), (pb, bb) = fit_a.crossings(level), fit_b.crossings(level)
+    with np.errstate(invalid="ignore"):
+        diff = np.exp(bb) - np.exp(ba)
+    n = min(fit_a.obs.n_clusters, fit_b.obs.n_clusters)
+    lo, hi = interval_of(np.where(np.isnan(diff), np.inf, diff), n)
+    if not all(map(math.isfinite, (pa, pb, lo, hi))):
+        return {"diff_m": None, "diff_ci_m": [None, None],
+                "note": f"in {np.mean(~np.isfinite(diff)):.0%} of the resamples a crossing does not fall within the "
+                        "data, so the interval is open"}
+    return {"diff_m": float(math.exp(pb) - math.exp(pa)), "diff_ci_m": [float(lo), float(hi)], "note": None}
+
