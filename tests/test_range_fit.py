@@ -229,3 +229,14 @@ def test_series_difference_in_one_run():
     two = [dict(r, source="real cutout", character_id=200 + i) for i, r in enumerate(_rows([57.1, 183.1], [0.67, 0]))]
     _, summary = bin_table(_rows(D12, R12) + two, parse_bins("10m"), np.random.default_rng(0), n_boot=300)
     assert summary["series_differences"][0]["note"] == "real cutout's D50 is not placed"
+
+
+def test_an_all_detected_bin_still_has_a_width():
+    """11 characters all detected: resampling alone gives [1, 1]; the Wilson floor with the
+    characters as trials gives 11 / (11 + 1.96^2) = 0.741 at the bottom."""
+    assert rf.wilson_interval(1.0, 11) == (pytest.approx(11 / (11 + 1.959964 ** 2), abs=1e-4), 1.0)
+    rows = _rows([12.0 + 0.5 * i for i in range(11)], [1.0] * 11)
+    table, _ = bin_table(rows, parse_bins("10m"), np.random.default_rng(0), n_boot=200)
+    e = next(e for e in table if e["bin"] == "10-20")
+    assert e["detection_rate"] == 1.0 and e["detection_rate_ci"][0] == pytest.approx(0.741, abs=1e-3)
+    assert e["visible_keypoints_ci"] == [10.0, 10.0]  # keypoint counts are not proportions: resampling only

@@ -106,9 +106,9 @@ def range_lines(series: dict) -> list[str]:
     for s, v in series.items():
         lines.append(f"  {s}: {range_text(v, 'd50')}; {range_text(v, 'd90')}")
         k8 = v.get("k8_m")
-        lines.append(f"  {s}: >= 8 of 17 keypoints in half the frames to "
+        lines.append(f"  {s}: >= 8 of 17 keypoints in half the frames out to "
                      + (f"{k8:.0f} m [{v['k8_ci_m'][0]:.0f}, {v['k8_ci_m'][1]:.0f}]" if k8 is not None
-                        else f"(not placed: {v.get('k8_note')})"))
+                        else f"a range not placed ({v.get('k8_note')})"))
         h50 = v.get("h50_px")
         if h50 is not None:
             lines.append(f"  {s}: detection 0.5 at a person height of {h50:.0f} px "

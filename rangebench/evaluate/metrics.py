@@ -209,7 +209,8 @@ def intent_columns(sel: list[dict], weights: np.ndarray) -> dict:
     n_ab = sum(1 for r in sel if r.get("intent_abstained"))
     forced = [r["intent_pred_all_windows"] == r["intent"] for r in sel if r.get("intent_pred_all_windows")]
     return {"intent_accuracy": _nanmean(correct),
-            "intent_accuracy_ci": _cluster_ci(correct, weights[:, answered], len(ip) < MIN_CHARACTERS_FOR_CI),
+            "intent_accuracy_ci": _cluster_ci(correct, weights[:, answered], len(ip) < MIN_CHARACTERS_FOR_CI,
+                                              proportion=True),
             "n_intent": len(ip), "n_intent_abstained": n_ab,
             "intent_coverage": len(ip) / (len(ip) + n_ab) if ip or n_ab else math.nan,
             "intent_accuracy_all_windows": _nanmean(np.array(forced, float)),
@@ -335,7 +336,7 @@ def _bin_entry(srows: list[dict], members: np.ndarray, weights: np.ndarray, lo: 
         "bin": bin_label(lo, hi), "lo_m": lo, "hi_m": hi, "series": s,
         "n_characters": len(sel), "n_frames": int(sum(r["n_frames"] for r in sel)), "few_characters": few,
         "mean_distance_m": _nanmean([r["distance_m"] for r in sel]),
-        "detection_rate": _nanmean(det), "detection_rate_ci": _cluster_ci(det, w, few),
+        "detection_rate": _nanmean(det), "detection_rate_ci": _cluster_ci(det, w, few, proportion=True),
         "visible_keypoints": _nanmean(kp), "visible_keypoints_ci": _cluster_ci(kp, w, few),
         "n_with_keypoints": int(np.isfinite(kp).sum()),
         "oks_mean": _nanmean([r["oks"] for r in sel]),
@@ -360,13 +361,22 @@ def cluster_means(values, weights: np.ndarray) -> np.ndarray:
         return np.where(tot > 0, (w @ v[ok]) / tot, np.nan)
 
 
-def _cluster_ci(values, weights: np.ndarray, few: bool) -> list[float]:
+def _cluster_ci(values, weights: np.ndarray, few: bool, proportion: bool = False) -> list[float]:
     """The interval of a bin mean over the character resamples; none for a bin of fewer
-    than ``MIN_CHARACTERS_FOR_CI`` characters (one or two characters cannot show a spread)."""
-    n = int(np.isfinite(np.asarray(values, float)).sum())
+    than ``MIN_CHARACTERS_FOR_CI`` characters (one or two characters cannot show a spread).
+    A ``proportion`` (a rate in [0, 1]) is widened to at least the Wilson interval with
+    the characters as the trials: 11 of 11 characters always detected still leave room
+    for a population that is missed a quarter of the time, which resampling alone (all
+    resamples 1.0) would hide."""
+    v = np.asarray(values, float)
+    n = int(np.isfinite(v).sum())
     if few or n < MIN_CHARACTERS_FOR_CI:
         return [math.nan, math.nan]
-    return range_fit.interval_of(cluster_means(values, weights), n)
+    lo, hi = range_fit.interval_of(cluster_means(values, weights), n)
+    if proportion:
+        w_lo, w_hi = range_fit.wilson_interval(float(np.nanmean(v)), n)
+        lo, hi = min(lo, w_lo), max(hi, w_hi)
+    return [lo, hi]
 
 
 def series_summary(srows: list[dict], weights: np.ndarray, scheme: str, bins: list[dict],

@@ -160,6 +160,16 @@ def ci_percentiles(n_clusters: int, level: float = CI_LEVEL) -> tuple[float, flo
     return (tail * 100, (1 - tail) * 100)
 
 
+def wilson_interval(p_hat: float, n: int, level: float = CI_LEVEL) -> tuple[float, float]:
+    """Wilson score interval of a proportion ``p_hat`` over ``n`` independent trials."""
+    from scipy import stats
+
+    z = float(stats.norm.ppf(1 - (1 - level) / 2))
+    centre = (p_hat + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p_hat * (1 - p_hat) / n + z * z / (4 * n * n))
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
 def interval_of(values: np.ndarray, n_clusters: int) -> list[float]:
     """The interval of replicate values (+-inf allowed: an infinite end means the data leave
     it open); NaN replicates are dropped, all-NaN gives [nan, nan]."""
