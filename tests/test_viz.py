@@ -213,6 +213,8 @@ def test_park_figure_draws_the_fit_and_its_intervals():
     assert list(whisker.get_xdata()) == pytest.approx([1.34, 1.94]) and list(whisker.get_ydata()) == [0.5, 0.5]
     assert any(ln.get_gid() == "d90" for ln in ax.get_lines())
     assert _d50_text("avatar", fits) == ", D50 55 m [46, 61]"
+    few = {"avatar": dict(fits["avatar"], sequences_for_5m=4, fit={"n_characters": 8})}
+    assert _d50_text("avatar", few) == ", D50 55 m [46, 61]; ~4 sequences for +-5 m"
     assert _d50_text("real cutout", {"real cutout": {"d50_m": None, "d50_bracket_m": [57.1, 183.1]}}) == \
         ", D50 not placed (57-183 m)"
     assert _d50_text("a", {"a": {"d50_m": None, "d50_bracket_m": [80.0, None]}}) == ", D50 beyond 80 m"

@@ -225,7 +225,10 @@ def _d50_text(series: str, fits: dict | None) -> str:
     v = fits[series]
     r, ci = v.get("d50_m"), v.get("d50_ci_m") or [None, None]
     if r is not None and np.isfinite(r):
-        return f", D50 {r:.0f} m" + (f" [{ci[0]:.0f}, {ci[1]:.0f}]" if None not in ci else "")
+        more = v.get("sequences_for_5m")
+        few = more is not None and (v.get("fit") or {}).get("n_characters", 99) < 20
+        return (f", D50 {r:.0f} m" + (f" [{ci[0]:.0f}, {ci[1]:.0f}]" if None not in ci else "")
+                + (f"; ~{more} sequences for +-5 m" if few else ""))
     br = v.get("d50_bracket_m") or [None, None]
     if br[0] is not None and br[1] is not None:
         return f", D50 not placed ({br[0]:.0f}-{br[1]:.0f} m)"
