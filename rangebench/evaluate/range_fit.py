@@ -8,7 +8,7 @@ by sequence where each sequence holds enough of them) and refitting. A range the
 cannot place (the rate never crosses the level, or the resamples leave the interval
 open-ended) is reported as None with a one-line reason and the bracket the data do give.
 
-Pure numpy and scipy (the t quantile of the small-sample widening); no I/O.
+Pure numpy and scipy (expit, the t quantile of the small-sample widening); no I/O.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import expit
 
 CI_LEVEL = 0.95
 MIN_PER_STRATUM = 5  # stratify by sequence only where every sequence holds at least this many characters
@@ -89,8 +90,7 @@ def fit_logistic(obs: Observations, weights: np.ndarray | None = None, center: f
 
 def _newton_step(theta, xc, k, n, w, lam) -> np.ndarray:
     """One damped Newton step of the penalised log-likelihood, per replicate: (B, 2)."""
-    eta = theta[:, :1] + theta[:, 1:] * xc
-    p = 1.0 / (1.0 + np.exp(-eta))
+    p = expit(theta[:, :1] + theta[:, 1:] * xc)
     r = w * (k - n * p)
     g = np.stack([r.sum(1), (r * xc).sum(1)], 1) - lam * theta
     v = w * n * p * (1 - p)
@@ -103,8 +103,7 @@ def _newton_step(theta, xc, k, n, w, lam) -> np.ndarray:
 
 def _deviance(theta, xc, k, n, w) -> np.ndarray:
     """Binomial deviance of the fit against the saturated model, per replicate."""
-    eta = theta[:, :1] + theta[:, 1:] * xc
-    p = np.clip(1.0 / (1.0 + np.exp(-eta)), 1e-12, 1 - 1e-12)
+    p = np.clip(expit(theta[:, :1] + theta[:, 1:] * xc), 1e-12, 1 - 1e-12)
     with np.errstate(divide="ignore", invalid="ignore"):
         t1 = np.where(k > 0, k * np.log(k / (n * p)), 0.0)
         t2 = np.where(n - k > 0, (n - k) * np.log((n - k) / (n * (1 - p))), 0.0)
@@ -116,7 +115,7 @@ def crossing_x(fit: dict, level: float, x_lo: float, x_hi: float) -> np.ndarray:
     ``[x_lo, x_hi]``; ``+inf`` where the curve is still at or above it at ``x_hi``,
     ``-inf`` where it is already below at ``x_lo``."""
     a, b, c = fit["a"], fit["b"], fit["center"]
-    p_at = lambda x: 1.0 / (1.0 + np.exp(-(a + b * (x - c))))  # noqa: E731
+    p_at = lambda x: expit(a + b * (x - c))  # noqa: E731
     with np.errstate(divide="ignore", invalid="ignore"):
         x = c + (math.log(level / (1 - level)) - a) / b
     out = np.where(p_at(x_hi) >= level, np.inf, np.where(p_at(x_lo) < level, -np.inf, x))
@@ -254,7 +253,7 @@ class CurveFit:
 
 def _sigmoid_on(fit: dict, x_grid: np.ndarray) -> np.ndarray:
     """Each fit's p on ``x_grid``: (B, g)."""
-    return 1.0 / (1.0 + np.exp(-(fit["a"][:, None] + fit["b"][:, None] * (np.asarray(x_grid)[None] - fit["center"]))))
+    return expit(fit["a"][:, None] + fit["b"][:, None] * (np.asarray(x_grid)[None] - fit["center"]))
 
 
 def place_range(obs: Observations, level: float, fit: dict, boot: dict | None, to_m, unit: str = "m",
