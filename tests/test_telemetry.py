@@ -212,11 +212,15 @@ def test_dji_srt_variants(tmp_path):
 
 
 def test_srt_missing_fields(tmp_path):
+    """A subtitle without its position is damaged: skipped and counted, the others kept;
+    a file where no subtitle has a height is refused in one line."""
     p = tmp_path / "bad.SRT"
     p.write_text(SRT_NEW.replace("[latitude : 47.376910] ", ""))
-    with pytest.raises(RangebenchError, match=r"bad.SRT: subtitle 2 \(t=0.033 s\): no latitude/longitude"):
-        load_telemetry(p)
-    p.write_text(SRT_OLD.replace(" BAROMETER:30.2", ""))
+    log = load_telemetry(p)
+    assert len(log.samples) == 1 and log.samples[0].lat_deg == 47.3769
+    assert log.bad_values["first"] == [{"message": "subtitle 2", "field": "latitude", "value": "missing",
+                                        "t_s": 0.033}]
+    p.write_text(SRT_OLD.replace(" BAROMETER:30.2", "").replace(" BAROMETER:31.2", ""))
     with pytest.raises(RangebenchError, match=r"bad.SRT: subtitle 1 \(t=0.000 s\): no height"):
         load_telemetry(p)
 

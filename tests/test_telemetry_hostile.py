@@ -106,11 +106,11 @@ def test_srt_overflowing_frame_counter_is_skipped_and_counted():
 
 def test_srt_all_subtitles_bad_is_one_line(tmp_path):
     p = tmp_path / "bad.SRT"
-    p.write_text(SRT.replace("latitude: 47", "latitude: 1e999"))
+    p.write_text(SRT.replace("latitude: 47.3769", "latitude: 1e999"))
     r = run_cli("telemetry", "info", p)
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert r.stderr.strip().splitlines()[-1] == (f"error: {p}: no usable subtitles: all 3 had impossible values "
-                                                 f"(first: subtitle 1.lat = inf at t=0.000 s)")
+                                                 f"(first: subtitle 1.latitude = inf at t=0.000 s)")
 
 
 def test_live_scanner_takes_no_packet_from_garbage():

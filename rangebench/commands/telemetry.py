@@ -20,17 +20,36 @@ def _print_info(r: dict) -> None:
     c.print(f"duration {r['duration_s']:.2f} s ({r['start_s']:.2f}-{r['end_s']:.2f} s), "
             f"{r['n_samples']} position samples")
     c.print(f"relative altitude {r['rel_alt_m'][0]:.1f}-{r['rel_alt_m'][1]:.1f} m")
+    if r.get("height"):
+        c.print(f"height: {r['height']['note']}")
+    for k, v in (r.get("user_given") or {}).items():
+        c.print(f"[yellow]{k} = {v:g} user-given[/] (used for every sample instead of the file's)")
+    srt = r.get("srt")
+    if srt:
+        c.print(f"subtitles {srt['subtitles']}, time from {srt['time_from']}"
+                + (f", {srt['first_date_time']} first" if srt.get("first_date_time") else "")
+                + (f"; GPS order: {srt['gps_order']}" if srt.get("gps_order") else ""))
+        sk = srt.get("skipped") or {}
+        if any(sk.values()):
+            c.print(f"[yellow]subtitles skipped:[/] {sk['no_fix']} without a GPS fix (N/A), {sk['damaged']} damaged, "
+                    f"{sk['impossible']} with impossible values")
     c.print(f"gimbal attitude: {'yes' if r['has_gimbal'] else 'no'}   height above terrain: "
             f"{'yes' if r['has_terrain_alt'] else 'no'}   bad packets skipped: {r['bad_packets']}")
     bv = r.get("bad_values") or {}
     if bv.get("count"):
-        c.print(f"[yellow]{bv['count']} message(s) with impossible values skipped:[/] " +
+        c.print(f"[yellow]{bv['count']} {'subtitle' if r['source'] == 'srt' else 'message'}(s) skipped "
+                f"(no fix, damaged or impossible values):[/] " +
                 "; ".join(f"{b['message']}.{b['field']} = {b['value']} at {b['t_s']:.3f} s" for b in bv["first"]))
     t = Table("message", "count", "rate (Hz)")
     for k, n in r["messages"].items():
         hz = r["rate_hz"].get(k)
         t.add_row(k, str(n), "—" if hz is None else f"{hz:.2f}")
     c.print(t)
+    if r.get("discontinuities"):
+        from rangebench.telemetry.log import describe_discontinuity
+
+        c.print(f"[yellow]{len(r['discontinuities'])} discontinuit(ies):[/] " +
+                "; ".join(describe_discontinuity(e) for e in r["discontinuities"][:5]))
     if r["gaps"]:
         c.print(f"[yellow]{len(r['gaps'])} gap(s) > 1 s with no position:[/] " +
                 ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in r["gaps"]))
@@ -41,11 +60,23 @@ def _print_info(r: dict) -> None:
 @sub.command("info")
 def info(file: Path = typer.Argument(..., help="A MAVLink .tlog or a DJI .SRT file."),
          time_offset_s: float = typer.Option(0.0, "--time-offset-s", help="Telemetry time of video frame 0."),
+         altitude_m: Optional[float] = typer.Option(None, "--altitude-m",
+                                                    help="The height flown (m above the ground), used for every "
+                                                         "sample instead of the file's (for files without height)."),
+         pitch_deg: Optional[float] = typer.Option(None, "--pitch-deg",
+                                                   help="The camera pitch (degrees, -90 = straight down), used "
+                                                        "instead of the file's gimbal pitch."),
+         ground_alt_m: Optional[float] = typer.Option(None, "--ground-alt-m",
+                                                      help="The take-off point's altitude above sea level (m), for "
+                                                           "SRT files with absolute heights only (default: the "
+                                                           "first sample's)."),
          as_json: bool = JSON_OPTION):
     """Duration, message counts and rates, altitude range, gaps and bad packets of a telemetry file."""
     from rangebench.telemetry import load_telemetry
 
-    emit(load_telemetry(file, time_offset_s=time_offset_s).summary(), as_json, _print_info)
+    log = load_telemetry(file, time_offset_s=time_offset_s, altitude_m=altitude_m, pitch_deg=pitch_deg,
+                         ground_alt_m=ground_alt_m)
+    emit(log.summary(), as_json, _print_info)
 
 
 @sub.command("send")

@@ -8,43 +8,51 @@ the subtitle start (SRT); frame ``i`` is at ``i / fps + time_offset_s``.
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
 from pathlib import Path
 
 from rangebench.errors import file_error
-from rangebench.telemetry.log import GAP_S, TelemetryLog, frame_times, interpolate, poses_for_frames
+from rangebench.telemetry.log import (
+    GAP_S,
+    TelemetryLog,
+    check_user_values,
+    frame_times,
+    interpolate,
+    poses_for_frames,
+    with_user_values,
+)
 from rangebench.telemetry.srt import parse_srt, read_srt
 from rangebench.telemetry.tlog import encode_tlog, quantize_sample, read_tlog, write_tlog
 
-__all__ = ["GAP_S", "TelemetryLog", "encode_tlog", "frame_times", "interpolate", "load_telemetry", "parse_srt",
-           "poses_for_frames", "quantize_sample", "read_srt", "read_tlog", "write_tlog"]
+__all__ = ["GAP_S", "TelemetryLog", "check_user_values", "encode_tlog", "frame_times", "interpolate",
+           "load_telemetry", "parse_srt", "poses_for_frames", "quantize_sample", "read_srt", "read_tlog",
+           "with_user_values", "write_tlog"]
 
 
-def load_telemetry(path: str | Path, *, time_offset_s: float = 0.0) -> TelemetryLog:
+def load_telemetry(path: str | Path, *, time_offset_s: float = 0.0, altitude_m: float | None = None,
+                   pitch_deg: float | None = None, ground_alt_m: float | None = None) -> TelemetryLog:
     """Read a ``.tlog`` or DJI ``.SRT`` (by extension, else by content).
 
     ``time_offset_s`` shifts every sample time: ``t_s(new) = t_s(file) - time_offset_s``,
-    i.e. it is the telemetry time of video frame 0.
+    i.e. it is the telemetry time of video frame 0. ``altitude_m`` / ``pitch_deg``: the
+    height flown and the camera pitch as the user gives them, used for every sample
+    instead of the file's (``with_user_values``); ``ground_alt_m``: the take-off point's
+    altitude above sea level, for SRT files with absolute heights only.
     """
-    import math
-    from dataclasses import replace
-
     path = Path(path)
     if not path.is_file():
         raise file_error(path, "no such telemetry file")
     if not math.isfinite(time_offset_s) or abs(time_offset_s) > 1e9:
         raise file_error(path, f"time offset: expected a finite number of seconds, got {time_offset_s}")
+    check_user_values(path, altitude_m=altitude_m, pitch_deg=pitch_deg, ground_alt_m=ground_alt_m)
     ext = path.suffix.lower()
+    if ext != ".srt" and ext != ".tlog":
+        ext = ".srt" if b"-->" in path.read_bytes()[:4096] else ".tlog"
     if ext == ".srt":
-        log = read_srt(path)
-    elif ext == ".tlog":
-        log = read_tlog(path)
+        log = read_srt(path, altitude_m=altitude_m, ground_alt_m=ground_alt_m)
     else:
-        head = path.read_bytes()[:4096]
-        looks_srt = b"-->" in head
-        log = read_srt(path) if looks_srt else read_tlog(path)
+        log = read_tlog(path)
     if time_offset_s:
-        log = TelemetryLog([replace(s, t_s=s.t_s - time_offset_s) for s in log.samples], path=log.path,
-                           messages=log.messages, rate_hz=log.rate_hz, bad_packets=log.bad_packets,
-                           t0_unix_us=log.t0_unix_us, source=log.source, frame_numbers=log.frame_numbers,
-                           focal_len_mm=log.focal_len_mm, bad_values=log.bad_values)
-    return log
+        log = replace(log, samples=[replace(s, t_s=s.t_s - time_offset_s) for s in log.samples])
+    return with_user_values(log, altitude_m=altitude_m, pitch_deg=pitch_deg)

@@ -19,7 +19,7 @@ from typing import Sequence
 import numpy as np
 
 from rangebench import camera
-from rangebench.errors import file_error
+from rangebench.errors import field_error, file_error
 from rangebench.types import CameraPose, TelemetrySample
 
 log = logging.getLogger(__name__)
@@ -28,6 +28,8 @@ GAP_S = 1.0  # an interval longer than this with no position is a gap
 SNAP_S = 0.5e-6  # half the tlog's time resolution
 MAX_ABS_ALT_M = 50_000.0  # no drone flies 50 km above (or below) its home: a broken value
 BAD_EXAMPLES = 5  # how many bad values are named in a report
+JUMP_MIN_M = 20.0  # a change of height or position smaller than this is never called a jump
+JUMP_SPEED_M_S = 200.0  # ... nor one slower than this (20 m in 0.1 s): no drone climbs or flies so fast
 
 
 @dataclass
@@ -121,6 +123,10 @@ class TelemetryLog:
     frame_numbers: list[int] | None = None  # SRT frame counters, one per sample
     focal_len_mm: list[float] | None = None  # SRT focal lengths, one per sample (None where absent)
     bad_values: dict = field(default_factory=lambda: {"count": 0, "first": []})
+    height: dict | None = None  # where the heights come from: {"kind", "fields", "note", ...}
+    discontinuities: list[dict] = field(default_factory=list)  # time going back, jumps (see ``jumps``)
+    srt: dict | None = None  # SRT only: time base, GPS order, skipped subtitles by kind
+    user_given: dict = field(default_factory=dict)  # values the user gave instead of the file's (altitude_m, ...)
 
     def __post_init__(self):
         self.samples = sorted(self.samples, key=lambda s: s.t_s)
@@ -198,6 +204,8 @@ class TelemetryLog:
             extra["frame_numbers"] = [int(self.frame_numbers[0]), int(self.frame_numbers[-1])]
         if self.focal_len_mm and any(f is not None for f in self.focal_len_mm):
             extra["focal_len_mm"] = sorted({float(f) for f in self.focal_len_mm if f is not None})
+        if self.srt is not None:
+            extra["srt"] = self.srt
         return {**self._summary(), **extra}
 
     def _summary(self) -> dict:
@@ -207,7 +215,51 @@ class TelemetryLog:
                 "rate_hz": dict(sorted(self.rate_hz.items())), "gaps": self.gaps,
                 "bad_packets": self.bad_packets, "bad_values": self.bad_values,
                 "has_gimbal": any(s.gimbal_q_wxyz is not None for s in self.samples),
-                "has_terrain_alt": any(s.terrain_alt_m is not None for s in self.samples)}
+                "has_terrain_alt": any(s.terrain_alt_m is not None for s in self.samples),
+                "height": self.height, "discontinuities": self.discontinuities, "user_given": self.user_given}
+
+
+def check_user_values(where, *, altitude_m: float | None = None, pitch_deg: float | None = None,
+                      ground_alt_m: float | None = None) -> None:
+    """``FieldError`` naming the field when a user-given value is no height / pitch."""
+    if altitude_m is not None and not (math.isfinite(altitude_m) and 0 < altitude_m <= MAX_ABS_ALT_M):
+        raise field_error("altitude_m", f"expected the height flown above the ground in (0, {MAX_ABS_ALT_M:.0f}] m, "
+                                        f"got {altitude_m}")
+    if pitch_deg is not None and not (math.isfinite(pitch_deg) and -90 <= pitch_deg <= 90):
+        raise field_error("pitch_deg", f"expected a camera pitch in [-90, 90] degrees (-90 = straight down), "
+                                       f"got {pitch_deg}")
+    if ground_alt_m is not None and not (math.isfinite(ground_alt_m) and abs(ground_alt_m) <= MAX_ABS_ALT_M):
+        raise field_error("ground_alt_m", f"expected the take-off point's altitude above sea level in metres, "
+                                          f"got {ground_alt_m}")
+
+
+def with_user_values(log: TelemetryLog, *, altitude_m: float | None = None,
+                     pitch_deg: float | None = None) -> TelemetryLog:
+    """``log`` with the height flown (``altitude_m``) and/or the camera pitch
+    (``pitch_deg``) the user gives in place of the file's, for every sample; the log's
+    ``user_given`` and ``height`` say so. The gimbal keeps its yaw (and roll) where the
+    file has one; without, the camera looks along the aircraft's heading."""
+    if altitude_m is None and pitch_deg is None:
+        return log
+    samples, given, height = log.samples, dict(log.user_given), log.height
+    if altitude_m is not None:
+        samples = [replace(s, rel_alt_m=float(altitude_m), terrain_alt_m=None) for s in samples]
+        given["altitude_m"] = float(altitude_m)
+        height = {"kind": "user-given", "altitude_m": float(altitude_m), "fields": [],
+                  "note": f"height {altitude_m:g} m user-given (altitude_m); the file's heights are not used"}
+    if pitch_deg is not None:
+        samples = [_with_pitch(s, math.radians(pitch_deg)) for s in samples]
+        given["pitch_deg"] = float(pitch_deg)
+    return replace(log, samples=samples, user_given=given, height=height)
+
+
+def _with_pitch(s: TelemetrySample, pitch_rad: float) -> TelemetrySample:
+    roll, yaw, earth = 0.0, 0.0, False
+    if s.gimbal_q_wxyz is not None:
+        roll, _, yaw = camera.R_to_euler(camera.quat_to_R(s.gimbal_q_wxyz))
+        earth = s.gimbal_yaw_in_earth_frame
+    q = camera.R_to_quat(camera.euler_to_R(roll, pitch_rad, yaw))
+    return replace(s, gimbal_q_wxyz=tuple(float(v) for v in q), gimbal_yaw_in_earth_frame=earth)
 
 
 def frame_times(n_frames: int, fps: float, time_offset_s: float = 0.0) -> np.ndarray:
@@ -224,6 +276,96 @@ def poses_for_frames(log: TelemetryLog, n_frames: int, fps: float, ref: camera.G
     not cover the clip."""
     return [camera.pose_from_telemetry(s, ref, mount_pitch_rad)
             for s in log.samples_at(frame_times(n_frames, fps, time_offset_s))]
+
+
+def monotone_times(times_s: Sequence[float], restart_within_s: float = GAP_S) -> tuple[list[bool], list[dict]]:
+    """Which of the records at ``times_s`` (file order) to keep so that time never goes
+    back, and what was dropped, as discontinuity events ``{kind, t_s, to_t_s, index,
+    dropped}``. Nothing is re-sorted into another record's place:
+
+    - ``time_restart``: time goes back to within ``restart_within_s`` of the first
+      record and the next record stays back (a second log appended): the rest is dropped;
+    - ``time_jump``: one record far ahead of both neighbours (a damaged time): dropped;
+    - ``time_back``: any other record earlier than the last kept one: dropped."""
+    t = [float(v) for v in times_s]
+    n = len(t)
+    keep, events = [True] * n, []
+    last, first = -math.inf, None
+    for k in range(n):
+        nxt = t[k + 1] if k + 1 < n else None
+        if t[k] >= last:
+            if _is_spike(t, k, last, restart_within_s):
+                keep[k] = False
+                events.append({"kind": "time_jump", "t_s": last, "to_t_s": t[k], "index": k, "dropped": 1})
+                continue
+            last = t[k]
+            first = t[k] if first is None else first
+            continue
+        if t[k] <= first + restart_within_s and (nxt is None or nxt < last):
+            keep[k:] = [False] * (n - k)
+            events.append({"kind": "time_restart", "t_s": last, "to_t_s": t[k], "index": k, "dropped": n - k})
+            break
+        keep[k] = False
+        events.append({"kind": "time_back", "t_s": last, "to_t_s": t[k], "index": k, "dropped": 1})
+    return keep, events
+
+
+def _is_spike(t: list[float], k: int, last: float, far_s: float) -> bool:
+    """Record ``k`` is far ahead (> ``far_s``) of the record after it, which follows on
+    from the records before ``k``: a damaged time, not the others going back."""
+    if k + 1 >= len(t):
+        return False
+    nxt = t[k + 1]
+    return last <= nxt and t[k] - nxt > far_s and (k + 2 >= len(t) or t[k + 2] >= nxt)
+
+
+def jumps(samples: Sequence[TelemetrySample], labels: Sequence | None = None, what: str = "sample") -> list[dict]:
+    """Changes between consecutive samples (sorted by time) that no aircraft can make:
+    height or horizontal position moving more than ``JUMP_MIN_M`` at over
+    ``JUMP_SPEED_M_S``. ``{kind: height_jump | position_jump, t_s, from_t_s, from_m, to_m
+    | distance_m, <what>: label}``."""
+    out = []
+    for k in range(1, len(samples)):
+        a, b = samples[k - 1], samples[k]
+        dt = max(b.t_s - a.t_s, 0.0)
+        label = {what: labels[k]} if labels is not None else {}
+        dh = b.rel_alt_m - a.rel_alt_m
+        if abs(dh) > JUMP_MIN_M and abs(dh) > JUMP_SPEED_M_S * dt:
+            out.append({"kind": "height_jump", "t_s": b.t_s, "from_t_s": a.t_s, "from_m": a.rel_alt_m,
+                        "to_m": b.rel_alt_m, **label})
+        d = _ground_distance_m(a, b)
+        if d > JUMP_MIN_M and d > JUMP_SPEED_M_S * dt:
+            out.append({"kind": "position_jump", "t_s": b.t_s, "from_t_s": a.t_s, "distance_m": d, **label})
+    return out
+
+
+def _ground_distance_m(a: TelemetrySample, b: TelemetrySample) -> float:
+    """Horizontal distance (m) between two fixes (equirectangular: exact enough for jumps)."""
+    r = 6_371_000.0
+    dlat = math.radians(b.lat_deg - a.lat_deg)
+    dlon = math.radians(b.lon_deg - a.lon_deg) * math.cos(math.radians((a.lat_deg + b.lat_deg) / 2))
+    return r * math.hypot(dlat, dlon)
+
+
+def describe_discontinuity(e: dict) -> str:
+    """One phrase for a discontinuity event (``telemetry info``, warnings)."""
+    k = e.get("kind")
+    where = "".join(f" ({w} {e[w]})" for w in ("subtitle", "record") if w in e)
+    if k == "height_jump":
+        return (f"height jumps {e['from_m']:.2f} -> {e['to_m']:.2f} m in {e['t_s'] - e['from_t_s']:.3f} s "
+                f"at {e['t_s']:.3f} s{where}")
+    if k == "position_jump":
+        return f"position jumps {e['distance_m']:.0f} m in {e['t_s'] - e['from_t_s']:.3f} s at {e['t_s']:.3f} s{where}"
+    if k == "height_source_change":
+        return f"height field changes {e['from']} -> {e['to']} at {e['t_s']:.3f} s{where} (two recordings in one file?)"
+    if k == "time_restart":
+        return (f"time restarts {e['t_s']:.3f} -> {e['to_t_s']:.3f} s{where}: a second log appended? its "
+                f"{e['dropped']} record(s) not used")
+    if k == "time_jump":
+        return f"time jumps ahead to {e['to_t_s']:.3f} s after {e['t_s']:.3f} s{where}: that record not used"
+    if k == "time_back":
+        return f"time goes back {e['t_s']:.3f} -> {e['to_t_s']:.3f} s{where}: that record not used"
+    return str(e)
 
 
 def rates(times_by_type: dict[str, list[float]]) -> dict[str, float]:

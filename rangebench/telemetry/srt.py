@@ -1,136 +1,349 @@
-"""DJI ``.SRT`` subtitle telemetry.
+"""DJI ``.SRT`` subtitle telemetry, in the dialects DJI firmware writes.
 
-DJI drones write one subtitle per video frame (or per second on older models). Known
-styles, all accepted:
+DJI drones write one subtitle per video frame (or per second on older models). Fields
+are read wherever they stand in a subtitle (``srt_fields.py``); the dialects:
 
-- ``[latitude: 47.123456] [longitude: 8.123456] [rel_alt: 40.000 abs_alt: 450.000]``
-  (Mavic 3, Mini 3/4, Air 2S), with ``[focal_len: 24.00]``, ``FrameCnt: 12``; the key may
-  be spelt ``longtitude`` (Mini 2, Air 2) and spaced ``[latitude : 47.1]``;
-- ``GPS(8.123456,47.123456,19) BAROMETER:40.5`` (Phantom 4, Mavic Pro): longitude
-  first, height from ``BAROMETER``; ``HOME(...)`` is ignored;
-- ``[altitude: 40.0]`` where there is no ``rel_alt``;
-- ``F/2.8, SS 1000, ISO 100, EV 0, GPS (8.5417, 47.3769, 19), D 12.3m, H 40.0m, H.S 0.0m/s``
-  (Mavic Mini, Spark): height from ``H``.
-Gimbal angles (``gb_yaw``/``gb_pitch``/``gb_roll``, degrees, earth frame), when present,
-become the gimbal quaternion. ``t_s`` is the subtitle start time.
+- ``[latitude: 47.1] [longitude: 8.1] [rel_alt: 40.0 abs_alt: 450.0]`` (Mavic 3, Mini 3/4,
+  Air 2S) with ``[focal_len: 24.00]``, ``FrameCnt: 12, DiffTime: 33ms`` and a date-time
+  line; spaced ``[latitude : 47.1]``, misspelt ``[longtitude : 8.1]`` and ``SrtCnt : 12``
+  (Mavic 2, Air 2);
+- ``[altitude: 213.98]`` (Mavic 2 Pro/Zoom, Air 2): above sea level;
+- ``HOME(149.02,-20.25) 2017.08.05 14:11:51`` + ``GPS(149.02,-20.25,16) BAROMETER:1.9``
+  (Mavic Pro, Phantom 3/4), ``Hb:1.9 Hs:1.9`` in older firmware (``Hb`` barometric);
+- ``GPS(36.6146,-6.1120,0.0M) BAROMETER:0.3M`` (Matrice 300): latitude first, units;
+- ``F/2.8, SS 1000, ISO 100, EV 0, GPS (8.54, 47.37, 19), D 12.3m, H 40.0m, H.S 0.0m/s``
+  (Mavic Mini, Phantom 4 Pro), with ``HOME (..)``, ``F.PRY (-8.9°, 2.9°, -75.0°)`` and
+  ``G.PRY (-27.3°, 0.0°, -76.0°)`` (aircraft and gimbal pitch, roll, yaw; Phantom 4 RTK);
+- ``[gb_yaw: 90 gb_pitch: -45 gb_roll: 0]`` gimbal angles, ``[drone_yaw: ..]``;
+- files without time lines (``2017.08.05 14:11:51,393,525`` date-time lines only).
+
+Height: ``rel_alt``, ``H``, ``Hb``, ``BAROMETER`` and ``Hs`` are above the take-off
+point; ``abs_alt`` and ``altitude`` above sea level. A subtitle with only an absolute
+height gets height = altitude - ground altitude (``ground_alt_m``, else the first such
+subtitle's altitude), and the log's ``height`` says which was done. Longitude and
+latitude in ``GPS(a, b, ..)`` are told apart by range (|value| > 90 is a longitude) in any
+GPS or HOME record of the file; where no value decides, a third value with a unit
+(``0.0M``) marks the latitude-first Matrice style, else DJI's longitude-first order.
+
+Records without a fix (``N/A``, latitude = longitude = 0), damaged records (a value that
+is no number, a field missing, the cut end of a file) and records with an impossible
+value (inf, latitude 200) are skipped, counted and named in ``bad_values``; time going
+back and jumps no aircraft can make are reported in ``discontinuities``.
 """
 
 from __future__ import annotations
 
 import math
-import re
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 from rangebench import camera
 from rangebench.errors import file_error
-from rangebench.telemetry.log import MAX_ABS_ALT_M, BadValues, TelemetryLog, rates
+from rangebench.telemetry import srt_fields as sf
+from rangebench.telemetry.log import GAP_S, MAX_ABS_ALT_M, BadValues, TelemetryLog, jumps, monotone_times, rates
 from rangebench.types import TelemetrySample
-
-_TIME = re.compile(r"(\d+):(\d+):(\d+)[,.](\d+)\s*-->\s*(\d+):(\d+):(\d+)[,.](\d+)")
-_NUM = r"[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?"
-_KV = re.compile(r"([A-Za-z_]+)\s*:\s*(" + _NUM + r")")
-_GPS = re.compile(r"GPS\s*\(\s*(" + _NUM + r")\s*,\s*(" + _NUM + r")\s*(?:,\s*(" + _NUM + r"))?\s*\)")
-_TAG = re.compile(r"<[^>]+>")
-_H = re.compile(r"(?:^|[\s,])H\s+(" + _NUM + r")\s*m\b")  # Mavic Mini style "H 40.0m"
 
 _LAT_KEYS = ("latitude", "lat")
 _LON_KEYS = ("longitude", "longtitude", "lon", "lng")
-_ALT_KEYS = ("rel_alt", "barometer", "altitude", "h")
+RELATIVE_HEIGHTS = ("rel_alt", "h", "hb", "barometer", "hs")  # above the take-off point
+ABSOLUTE_HEIGHTS = ("abs_alt", "altitude")  # above sea level
+_ANGLE = (-360.0, 360.0)
+_RANGES = {"lat": (-90.0, 90.0), "lon": (-180.0, 180.0), "height": (-MAX_ABS_ALT_M, MAX_ABS_ALT_M),
+           "angle": _ANGLE, "framecnt": (0, 1e9), "srtcnt": (0, 1e9), "focal_len": (0.0, 1e5)}
 
 
-def _first(kv: dict, keys):
+class Skip(Exception):
+    """A subtitle that gives no sample: ``kind`` no_fix | damaged | impossible."""
+
+    def __init__(self, kind: str, field: str, value):
+        super().__init__(kind)
+        self.kind, self.field, self.value = kind, field, value
+
+
+@dataclass
+class _Fields:
+    """What a usable subtitle gives, before the height reference is applied."""
+
+    index: int
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    height_kind: str  # relative | absolute | user
+    height_field: str
+    height_m: float
+    gimbal_deg: tuple | None  # (pitch, roll, yaw or None)
+    aircraft_deg: tuple  # (pitch, roll, yaw or None)
+    frame: int
+    focal_len_mm: float | None
+
+
+def _check(name: str, v, kind: str = "") -> float:
+    """``v`` as a float when it is a finite number in the range of ``kind`` (see
+    ``_RANGES``), else ``Skip`` naming field ``name``."""
+    if v == sf.NO_FIX:
+        raise Skip("no_fix", name, v)
+    if v == sf.DAMAGED:
+        raise Skip("damaged", name, v)
+    lo, hi = _RANGES[kind or name]
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise Skip("impossible", name, v)
+    return float(v)
+
+
+def _first_key(rec: sf.Record, keys) -> tuple[str, object] | None:
     for k in keys:
-        if k in kv:
-            return kv[k]
+        if k in rec.keys:
+            return k, rec.keys[k]
     return None
 
 
-_MAX_T_S = 1e7  # ~115 days: no subtitle of a flight starts later
-_RANGES = {"lat": (-90.0, 90.0), "lon": (-180.0, 180.0), "alt": (-MAX_ABS_ALT_M, MAX_ABS_ALT_M),
-           "gb_pitch": (-360.0, 360.0), "gb_roll": (-360.0, 360.0), "gb_yaw": (-360.0, 360.0),
-           "drone_yaw": (-360.0, 360.0), "framecnt": (0, 1e9), "focal_len": (0.0, 1e5)}
+# ----------------------------------------------------------------------------- file-level decisions
+
+def gps_order(recs: list[sf.Record]) -> tuple[bool, str]:
+    """(longitude first?, why) for the ``GPS(a, b, ..)`` / ``HOME(a, b)`` records of a file."""
+    for r in recs:
+        for name in ("gps", "home"):
+            t = r.tuples.get(name, [])
+            a, b = (t + [None, None])[:2]
+            if isinstance(a, float) and isinstance(b, float) and math.isfinite(a) and math.isfinite(b):
+                if abs(a) > 90 >= abs(b):
+                    return True, f"longitude first: {name.upper()} of subtitle {r.index} starts with {a:g}"
+                if abs(b) > 90 >= abs(a):
+                    return False, f"latitude first: {name.upper()} of subtitle {r.index} ends with {b:g}"
+    for r in recs:
+        units = r.tuple_units.get("gps", [])
+        if len(units) >= 3 and units[2] in ("m", "M"):
+            return False, "latitude first: GPS(lat, lon, altitude with a unit) as the Matrice series writes it"
+    return True, "longitude first: DJI's GPS(lon, lat, ..) order (no value of the file decides it by range)"
 
 
-def _subtitle_time_s(m) -> float | None:
-    """Start time of a subtitle from its time-line match, None when no flight could have it."""
-    h, mi, s, ms = (int(v) for v in m.groups()[:4])
-    if h * 3600 + mi * 60 + s > _MAX_T_S:
+def time_base(recs: list[sf.Record]) -> str:
+    """'time lines' when any subtitle has one, else 'date-time lines' (times are then
+    seconds since the first date-time), else ''."""
+    if any(r.t_s is not None or r.time_damaged for r in recs):
+        return "time lines"
+    if any(r.date_time is not None for r in recs):
+        return "date-time lines"
+    return ""
+
+
+def _record_time(rec: sf.Record, base: str, t0) -> float:
+    if base == "time lines":
+        if rec.time_damaged:
+            raise Skip("impossible", "time", rec.time_damaged)
+        if rec.t_s is None:
+            raise Skip("damaged", "time", "missing")
+        return rec.t_s
+    if rec.date_time is None:
+        raise Skip("damaged", "date-time", "missing")
+    return (rec.date_time - t0).total_seconds()
+
+
+# ----------------------------------------------------------------------------- one subtitle
+
+def _position(rec: sf.Record, lon_first: bool) -> tuple[float, float]:
+    lat, lon = _first_key(rec, _LAT_KEYS), _first_key(rec, _LON_KEYS)
+    if lat is not None and lon is not None:
+        out = _check(lat[0], lat[1], "lat"), _check(lon[0], lon[1], "lon")
+    elif "gps" in rec.tuples:
+        g = rec.tuples["gps"]
+        if len(g) < 2:
+            raise Skip("damaged", "GPS", ",".join(str(v) for v in g))
+        a, b = g[0], g[1]
+        lat_v, lon_v = (b, a) if lon_first else (a, b)
+        out = _check("GPS", lat_v, "lat"), _check("GPS", lon_v, "lon")
+    elif lat is not None or lon is not None:
+        raise Skip("damaged", "longitude" if lat is not None else "latitude", "missing")
+    else:
+        raise Skip("damaged", "latitude/longitude", "missing")
+    if out == (0.0, 0.0):  # DJI writes 0, 0 before the first fix
+        raise Skip("no_fix", "latitude/longitude", "0, 0")
+    return out
+
+
+def _height(rec: sf.Record) -> tuple[str, str, float]:
+    """(kind, field, value): the first relative height with a number, else the first
+    absolute one; ``Skip`` when the subtitle has none."""
+    seen = None
+    for kind, keys in (("relative", RELATIVE_HEIGHTS), ("absolute", ABSOLUTE_HEIGHTS)):
+        for k in keys:
+            if k in rec.keys:
+                v = rec.keys[k]
+                if isinstance(v, float):
+                    return kind, k, _check(k, v, "height")
+                seen = seen or (k, v)
+    if seen is not None:
+        _check(seen[0], seen[1], "height")
+    raise Skip("damaged", "height", "missing")
+
+
+def _angles(rec: sf.Record, tuple_name: str, prefix: str) -> tuple | None:
+    """(pitch, roll, yaw or None) degrees from ``G.PRY``/``F.PRY`` or ``gb_*``/``drone_*``."""
+    t = rec.tuples.get(tuple_name)
+    if t is not None:
+        if len(t) < 3:
+            raise Skip("damaged", tuple_name.upper(), ",".join(str(v) for v in t))
+        return tuple(_check(tuple_name.upper(), v, "angle") for v in t[:3])
+    keys = {a: rec.keys.get(f"{prefix}_{a}") for a in ("pitch", "roll", "yaw")}
+    if all(v is None for v in keys.values()):
         return None
-    return h * 3600 + mi * 60 + s + ms / 10 ** len(m.group(4))
+    pitch, roll, yaw = (None if v is None else _check(f"{prefix}_{a}", v, "angle") for a, v in keys.items())
+    return (pitch, roll or 0.0, yaw)
 
 
-def _number(v: str) -> float:
-    try:
-        return float(v)
-    except OverflowError:  # float() of a decimal string gives inf rather than raising; kept for safety
-        return math.inf
+def _fields(rec: sf.Record, t_s: float, lon_first: bool, altitude_m: float | None) -> _Fields:
+    lat, lon = _position(rec, lon_first)
+    kind, hfield, h = ("user", "altitude_m", altitude_m) if altitude_m is not None else _height(rec)
+    gimbal = _angles(rec, "g.pry", "gb")
+    if gimbal is not None and gimbal[0] is None:
+        gimbal = None  # a gimbal yaw or roll without its pitch does not point the camera
+    aircraft = _angles(rec, "f.pry", "drone") or (None, None, None)
+    frame = _first_key(rec, ("framecnt", "srtcnt"))
+    focal = rec.keys.get("focal_len")
+    return _Fields(rec.index, t_s, lat, lon, kind, hfield, h, gimbal, aircraft,
+                   int(_check(frame[0], frame[1])) if frame is not None else rec.index,
+                   None if focal is None else _check("focal_len", focal))
 
 
-def _bad_field(values: dict) -> tuple[str, float] | None:
-    """The first value outside what a DJI drone can write (see ``_RANGES``)."""
-    for k, v in values.items():
-        lo, hi = _RANGES[k]
-        if v is not None and not (math.isfinite(v) and lo <= v <= hi):
-            return (k, v)
-    return None
+def sample_of(f: _Fields, ground_alt_m: float) -> TelemetrySample:
+    """The sample of a subtitle; an absolute height is taken relative to ``ground_alt_m``."""
+    h = f.height_m - ground_alt_m if f.height_kind == "absolute" else f.height_m
+    a_pitch, a_roll, a_yaw = f.aircraft_deg
+    g_yaw = f.gimbal_deg[2] if f.gimbal_deg is not None else None
+    yaw_deg = a_yaw if a_yaw is not None else (g_yaw if g_yaw is not None else 0.0)
+    gq, earth = None, True
+    if f.gimbal_deg is not None:
+        pitch, roll, yaw = f.gimbal_deg
+        earth = yaw is not None  # without a gimbal yaw the camera looks along the aircraft's heading
+        R = camera.euler_to_R(math.radians(roll), math.radians(pitch), math.radians(yaw or 0.0))
+        gq = tuple(float(v) for v in camera.R_to_quat(R))
+    return TelemetrySample(t_s=f.t_s, lat_deg=f.lat_deg, lon_deg=f.lon_deg, rel_alt_m=h,
+                           roll_rad=math.radians(a_roll or 0.0), pitch_rad=math.radians(a_pitch or 0.0),
+                           yaw_rad=math.radians(yaw_deg), gimbal_q_wxyz=gq, gimbal_yaw_in_earth_frame=earth)
 
 
-def parse_srt(text: str, path: str | Path = "telemetry.SRT") -> TelemetryLog:
-    """Parse DJI SRT text into a ``TelemetryLog``. One ``RangebenchError`` naming the file
-    and the subtitle when a block lacks time, position or height; a subtitle with an
-    impossible value (inf, NaN, latitude 200, FrameCnt 1e999) is skipped and counted in
-    ``bad_values``, and an error names the first when no subtitle is left."""
-    blocks = [b for b in re.split(r"\r?\n\s*\r?\n", text.strip()) if b.strip()]
-    samples, frames, focal = [], [], []
-    bad = BadValues()
-    for bi, block in enumerate(blocks, 1):
-        m = _TIME.search(block)
-        if m is None:
-            raise file_error(path, f"subtitle {bi}: no 'HH:MM:SS,mmm --> HH:MM:SS,mmm' time line")
-        t_s = _subtitle_time_s(m)
-        if t_s is None:
-            bad.note(f"subtitle {bi}", "time", m.group(0)[:40], 0.0)
-            continue
-        body = _TAG.sub(" ", block[m.end():])
-        kv = {k.lower(): _number(v) for k, v in _KV.findall(body)}
-        lat, lon = _first(kv, _LAT_KEYS), _first(kv, _LON_KEYS)
-        g = _GPS.search(body)
-        alt = _first(kv, _ALT_KEYS)
-        if alt is None and (hm := _H.search(body)):
-            alt = _number(hm.group(1))
-        if (lat is None or lon is None) and g:
-            lon, lat = _number(g.group(1)), _number(g.group(2))
-        if lat is None or lon is None:
-            raise file_error(path, f"subtitle {bi} (t={t_s:.3f} s): no latitude/longitude (expected "
-                                   f"'[latitude: ..] [longitude: ..]' or 'GPS(lon, lat, alt)')")
-        if alt is None:
-            raise file_error(path, f"subtitle {bi} (t={t_s:.3f} s): no height (expected 'rel_alt: ..', "
-                                   f"'altitude: ..' or 'BAROMETER: ..')")
-        vals = {"lat": lat, "lon": lon, "alt": alt, **{k: kv.get(k) for k in
-                ("gb_pitch", "gb_roll", "gb_yaw", "drone_yaw", "framecnt", "focal_len")}}
-        if (b := _bad_field(vals)) is not None:
-            bad.note(f"subtitle {bi}", b[0], b[1], t_s)
-            continue
-        gq = None
-        if "gb_pitch" in kv:
-            R = camera.euler_to_R(math.radians(kv.get("gb_roll", 0.0)), math.radians(kv["gb_pitch"]),
-                               math.radians(kv.get("gb_yaw", 0.0)))
-            gq = tuple(float(v) for v in camera.R_to_quat(R))
-        samples.append(TelemetrySample(t_s=t_s, lat_deg=lat, lon_deg=lon, rel_alt_m=alt, gimbal_q_wxyz=gq,
-                                       yaw_rad=math.radians(kv.get("drone_yaw", kv.get("gb_yaw", 0.0)))))
-        frames.append(int(kv["framecnt"]) if "framecnt" in kv else bi)
-        focal.append(kv.get("focal_len"))
-    if not samples:
-        if bad.count:
-            raise file_error(path, f"no usable subtitles: all {bad.count} had impossible values "
-                                   f"(first: {bad.describe_first()})")
+# ----------------------------------------------------------------------------- the file
+
+def _refuse_when_missing(path, recs: list[sf.Record], base: str, altitude_m: float | None) -> None:
+    """One line when the file as a whole lacks time, position or (without
+    ``altitude_m``) height: no subtitle has it at all."""
+    if not base:
+        raise file_error(path, "subtitle 1: no 'HH:MM:SS,mmm --> HH:MM:SS,mmm' time line (nor a date-time "
+                               "line such as 2023-06-10 12:00:00.123 in any subtitle)")
+    where = f"subtitle {recs[0].index}" + (f" (t={recs[0].t_s:.3f} s)" if recs[0].t_s is not None else "")
+    if not any(_first_key(r, _LAT_KEYS + _LON_KEYS) or "gps" in r.tuples for r in recs):
+        raise file_error(path, f"{where}: no latitude/longitude (expected '[latitude: ..] [longitude: ..]' or "
+                               f"'GPS(lon, lat, alt)'; no subtitle of the file has one)")
+    if altitude_m is None and not any(k in r.keys for r in recs for k in RELATIVE_HEIGHTS + ABSOLUTE_HEIGHTS):
+        raise file_error(path, f"{where}: no height (expected 'rel_alt: ..', 'altitude: ..', 'BAROMETER: ..', "
+                               f"'Hb: ..' or 'H ..m'; no subtitle of the file has one): give the height flown "
+                               f"as altitude_m (--altitude-m)")
+
+
+def _no_samples_error(path, skips: Counter, bad: BadValues):
+    n = sum(skips.values())
+    if skips["impossible"] == n:
+        return file_error(path, f"no usable subtitles: all {n} had impossible values (first: {bad.describe_first()})")
+    parts = [f"{skips[k]} {what}" for k, what in (("no_fix", "without a GPS fix"), ("damaged", "damaged"),
+                                                  ("impossible", "with impossible values")) if skips[k]]
+    return file_error(path, f"no usable subtitles: all {n} were skipped ({', '.join(parts)}; first: "
+                            f"{bad.describe_first()})")
+
+
+def _read_fields(recs, base, lon_first, altitude_m, bad: BadValues, skips: Counter) -> list[_Fields]:
+    t0 = min((r.date_time for r in recs if r.date_time is not None), default=None)
+    out = []
+    for r in recs:
+        t_s = r.t_s if r.t_s is not None else 0.0
+        try:
+            if r.cut:
+                raise Skip("damaged", "end of file", "cut short")
+            t_s = _record_time(r, base, t0)
+            out.append(_fields(r, t_s, lon_first, altitude_m))
+        except Skip as s:
+            skips[s.kind] += 1
+            bad.note(f"subtitle {r.index}", s.field, s.value, t_s)
+    return out
+
+
+def _in_time_order(fields: list[_Fields]) -> tuple[list[_Fields], list[dict]]:
+    keep, events = monotone_times([f.t_s for f in fields], restart_within_s=GAP_S)
+    for e in events:
+        e["subtitle"] = fields[e.pop("index")].index
+    return [f for f, k in zip(fields, keep) if k], events
+
+
+def _height_reference(fields: list[_Fields], ground_alt_m: float | None) -> tuple[float, dict]:
+    """The ground altitude absolute heights are taken from, and what the log says of it."""
+    kinds = Counter(f.height_kind for f in fields)
+    names = sorted({f.height_field for f in fields})
+    if kinds.get("user"):
+        return 0.0, {"kind": "user-given", "fields": names, "note": "height user-given (altitude_m), not from the file"}
+    if not kinds.get("absolute"):
+        unused = "" if ground_alt_m is None else "; ground_alt_m not used (the file's heights are relative)"
+        return 0.0, {"kind": "relative", "fields": names,
+                     "note": f"height above the take-off point ({', '.join(names)}){unused}"}
+    first = next(f for f in fields if f.height_kind == "absolute")
+    if ground_alt_m is not None:
+        ground, src = float(ground_alt_m), "ground_alt_m (user-given)"
+    else:
+        ground, src = first.height_m, f"the first subtitle's altitude (subtitle {first.index})"
+    kind = "mixed" if kinds.get("relative") else "absolute"
+    abs_names = sorted({f.height_field for f in fields if f.height_kind == "absolute"})
+    note = (f"{', '.join(abs_names)} is above sea level: height = {', '.join(abs_names)} - {ground:.2f} m, "
+            f"{src}")
+    if kind == "mixed":
+        note += f"; other subtitles above the take-off point ({', '.join(sorted(set(names) - set(abs_names)))})"
+    return ground, {"kind": kind, "fields": names, "ground_alt_m": ground, "ground_from": src, "note": note}
+
+
+def _kind_changes(fields: list[_Fields]) -> list[dict]:
+    """Where the height field changes within a file (two recordings in one file)."""
+    return [{"kind": "height_source_change", "t_s": b.t_s, "from_t_s": a.t_s, "subtitle": b.index,
+             "from": a.height_field, "to": b.height_field}
+            for a, b in zip(fields, fields[1:]) if a.height_field != b.height_field]
+
+
+def parse_srt(text: str, path: str | Path = "telemetry.SRT", *, altitude_m: float | None = None,
+              ground_alt_m: float | None = None) -> TelemetryLog:
+    """Parse DJI SRT text into a ``TelemetryLog`` (see the module docstring).
+
+    One ``RangebenchError`` naming the file when no subtitle has a time, a position or
+    (unless ``altitude_m`` is given: the height flown, used for every sample) a height,
+    or when every subtitle was skipped; ``ground_alt_m``: the take-off point's altitude
+    above sea level, for files with absolute heights only."""
+    text = text.lstrip("\ufeff").replace("\r\n", "\n").replace("\r", "\n")
+    blocks = sf.split_blocks(text.strip("\n"))
+    if not blocks:
         raise file_error(path, "no subtitles in the SRT file")
-    times = [s.t_s for s in samples]
-    return TelemetryLog(samples, path=Path(path), messages={"SRT": len(samples)}, rate_hz=rates({"SRT": times}),
-                        source="srt", frame_numbers=frames, focal_len_mm=focal, bad_values=bad.to_dict())
+    recs = [sf.read_block(b, i) for i, b in enumerate(blocks, 1)]
+    recs[-1].cut = not text.endswith("\n") and len(recs) > 1 and sf.looks_cut(blocks[-1])
+    base = time_base(recs)
+    _refuse_when_missing(path, recs, base, altitude_m)
+    lon_first, order_why = gps_order(recs)
+    bad, skips = BadValues(), Counter()
+    fields = _read_fields(recs, base, lon_first, altitude_m, bad, skips)
+    if not fields:
+        raise _no_samples_error(path, skips, bad)
+    fields, time_events = _in_time_order(fields)
+    ground, height = _height_reference(fields, ground_alt_m)
+    given = {"ground_alt_m": ground} if ground_alt_m is not None and "ground_alt_m" in height else {}
+    samples = [sample_of(f, ground) for f in fields]
+    disc = sorted(time_events + _kind_changes(fields) + jumps(samples, [f.index for f in fields], "subtitle"),
+                  key=lambda e: e["t_s"])
+    info = {"time_from": base, "gps_order": order_why if any("gps" in r.tuples for r in recs) else None,
+            "subtitles": len(recs), "skipped": {k: skips[k] for k in ("no_fix", "damaged", "impossible")}}
+    if base == "date-time lines":
+        info["first_date_time"] = min(r.date_time for r in recs if r.date_time is not None).isoformat(sep=" ")
+    return TelemetryLog(samples, path=Path(path), messages={"SRT": len(samples)},
+                        rate_hz=rates({"SRT": [s.t_s for s in samples]}), source="srt",
+                        frame_numbers=[f.frame for f in fields], focal_len_mm=[f.focal_len_mm for f in fields],
+                        bad_values=bad.to_dict(), height=height, discontinuities=disc, srt=info,
+                        user_given=given)
 
 
-def read_srt(path: str | Path) -> TelemetryLog:
+def read_srt(path: str | Path, *, altitude_m: float | None = None, ground_alt_m: float | None = None) -> TelemetryLog:
     """Read a DJI ``.SRT`` file (see ``parse_srt``)."""
     path = Path(path)
     if not path.is_file():
@@ -139,4 +352,4 @@ def read_srt(path: str | Path) -> TelemetryLog:
         text = path.read_text(encoding="utf-8-sig", errors="strict")
     except UnicodeDecodeError:
         raise file_error(path, "not a text subtitle file (.SRT): it is not UTF-8 text") from None
-    return parse_srt(text, path)
+    return parse_srt(text, path, altitude_m=altitude_m, ground_alt_m=ground_alt_m)
