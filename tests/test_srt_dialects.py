@@ -253,3 +253,42 @@ def test_whole_file_refusals_are_one_line():
         parse_srt(_srt(["GPS(N/A,N/A,0) BAROMETER:1.0"] * 2), "x.SRT")
     log = parse_srt(_srt(["[latitude: 46.2] [longitude: 6.1]"] * 2), "x.SRT", altitude_m=12.0)
     assert np.allclose([s.rel_alt_m for s in log.samples], 12.0)
+
+
+def test_user_scene_yaml_gives_the_height_and_says_so(tmp_path):
+    """``telemetry: {file: .., altitude_m: 50, pitch_deg: -40}`` in a user scene: the
+    poses fly at 50 m with the camera 40 degrees down, and the scene says both are
+    user-given; the plain path form still reads the file's own height."""
+    import cv2
+
+    from rangebench.scenes import open_scene
+    from rangebench.video import VideoWriter
+
+    with VideoWriter(tmp_path / "clip.mp4", 30, 64, 36) as w:
+        for _ in range(3):
+            w.write(np.full((36, 64, 3), 90, np.uint8))
+    cv2.imwrite(str(tmp_path / "mask.png"), np.ones((36, 64), np.uint8))
+    (tmp_path / "m2.SRT").write_text(_srt([f"[latitude : 46.2000{k}] [longtitude : 6.1400{k}] [iso : 100]"
+                                           for k in range(4)]))
+    (tmp_path / "z.SRT").write_text(_srt([M2ZOOM.format(k=k, ms=0, alt=213.98 + k) for k in range(4)]))
+
+    def scene(telemetry: str):
+        y = tmp_path / "mine.yaml"
+        y.write_text(f"name: mine\nkind: user\ncamera: {{dfov_deg: 82.0}}\nsequence_length: 3\n"
+                     f"allowed_classes: [paved]\nuser:\n  clip: clip.mp4\n  telemetry: {telemetry}\n"
+                     f"  ground: {{mask_image: mask.png, classes: {{0: other, 1: paved}}}}\n")
+        return open_scene(y)
+
+    u = scene("{file: m2.SRT, altitude_m: 50, pitch_deg: -40}")
+    assert [p.position_m[2] for p in u.poses] == [50.0, 50.0, 50.0]
+    assert math.degrees(math.asin(u.poses[0].R_world_from_cam[2, 2])) == pytest.approx(-40.0, abs=1e-6)
+    t = u.info()["telemetry"]
+    assert t["user_given"] == {"altitude_m": 50.0, "pitch_deg": -40.0} and t["height"]["kind"] == "user-given"
+    z = scene("z.SRT").info()
+    assert z["altitude_m"] == [0.0, pytest.approx(2.0, abs=0.02)]  # 213.98 m above sea level is the ground
+    assert z["telemetry"]["height"]["kind"] == "absolute" and z["telemetry"]["user_given"] == {}
+    with pytest.raises(RangebenchError, match=r"m2\.SRT: subtitle 1 \(t=0\.000 s\): no height"):
+        scene("m2.SRT")
+    with pytest.raises(RangebenchError, match=r"mine\.yaml: user\.telemetry\.altitude_m: expected input should be "
+                                              r"greater than 0, got -5$"):
+        scene("{file: m2.SRT, altitude_m: -5}")

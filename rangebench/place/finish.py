@@ -75,6 +75,7 @@ def finish_run(folder: Path, cfg: PlaceConfig, scene, protocol: str, frame_to_sc
                 "versions": runio.versions(), "size": [cam.width_px, cam.height_px], "fps": scene.fps,
                 "n_frames": n, "sequence_length": cfg.sequence_length or scene.sequence_length,
                 "sequences": sequences, "counts": counts, "series_counts": series_counts, "timings": timings,
+                **({"telemetry": scene.telemetry_record} if getattr(scene, "telemetry_record", None) else {}),
                 **(extra or {}),
                 "created": datetime.now(timezone.utc).isoformat(timespec="seconds")}
     empty = [lab for lab, c in per_bin.items() if c["total"] == 0]

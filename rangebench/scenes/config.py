@@ -9,10 +9,20 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    PrivateAttr,
+    Tag,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from rangebench.camera import MAX_FRAME_SIDE_PX
 from rangebench.env import PROJECT_ROOT
@@ -162,12 +172,43 @@ class UserGroundConfig(_Strict):
         return self
 
 
+class UserTelemetryConfig(_Strict):
+    """``telemetry: {file: flight.SRT, altitude_m: 50}``: the telemetry file and values the
+    user gives for what it lacks (used for every sample, stated as user-given)."""
+
+    file: Path
+    altitude_m: float | None = Field(default=None, gt=0, le=50_000)  # the height flown above the ground
+    pitch_deg: float | None = Field(default=None, ge=-90, le=90)  # the camera pitch (-90 = straight down)
+    ground_alt_m: float | None = Field(default=None, ge=-50_000, le=50_000)  # take-off altitude above sea level
+
+
+def _telemetry_form(v) -> str:
+    return "mapping" if isinstance(v, (dict, UserTelemetryConfig)) else "path"
+
+
+# a tagged union: an error names the mapping's own field (user.telemetry.altitude_m), not both forms
+_TelemetryField = Annotated[Union[Annotated[Path, Tag("path")], Annotated[UserTelemetryConfig, Tag("mapping")]],
+                            Discriminator(_telemetry_form)]
+_UNION_TAGS = {"path", "mapping"}
+
+
 class UserConfig(_Strict):
     clip: Path
-    telemetry: Path
+    telemetry: _TelemetryField  # a file, or a file with user-given values
     time_offset_s: float = 0.0
     mount_pitch_deg: float = -90.0  # camera fixed to the airframe when the log has no gimbal
     ground: UserGroundConfig
+
+    @property
+    def telemetry_file(self) -> Path:
+        return self.telemetry.file if isinstance(self.telemetry, UserTelemetryConfig) else self.telemetry
+
+    @property
+    def telemetry_values(self) -> dict:
+        """The user-given values (``altitude_m``, ``pitch_deg``, ``ground_alt_m``) that are set."""
+        if not isinstance(self.telemetry, UserTelemetryConfig):
+            return {}
+        return {k: v for k, v in self.telemetry.model_dump(exclude={"file"}).items() if v is not None}
 
 
 class SceneConfig(_Strict):
@@ -216,7 +257,7 @@ class SceneConfig(_Strict):
 
 
 def _loc(loc: tuple) -> str:
-    return ".".join(str(p) for p in loc) or "(top level)"
+    return ".".join(str(p) for p in loc if p not in _UNION_TAGS) or "(top level)"
 
 
 def _explain(err: dict) -> str:
@@ -272,8 +313,10 @@ def load_scene_config(name_or_path: str | Path) -> SceneConfig:
         g = cfg.user.ground
         ground = g.model_copy(update={"mask_image": rel(g.mask_image), "mask_video": rel(g.mask_video),
                                       "model": rel(g.model)})
+        tel = cfg.user.telemetry
+        tel = (tel.model_copy(update={"file": rel(tel.file)}) if isinstance(tel, UserTelemetryConfig) else rel(tel))
         cfg = cfg.model_copy(update={"user": cfg.user.model_copy(update={
-            "clip": rel(cfg.user.clip), "telemetry": rel(cfg.user.telemetry), "ground": ground})})
+            "clip": rel(cfg.user.clip), "telemetry": tel, "ground": ground})})
     cfg._source_path = path
     return cfg
 

@@ -105,7 +105,8 @@ class SceneFootage:
                 "sequence_length": self.sequence_length, "n_sequences": self.n_sequences,
                 "hfov_deg": self.camera.hfov_deg, "rendered_now": self.rendered_now,
                 "altitude_m": [float(min(p.position_m[2] for p in self.poses)),
-                               float(max(p.position_m[2] for p in self.poses))]}
+                               float(max(p.position_m[2] for p in self.poses))],
+                **({"telemetry": self.telemetry_record} if getattr(self, "telemetry_record", None) else {})}
 
     # -- per kind -----------------------------------------------------------------
 

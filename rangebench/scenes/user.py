@@ -47,6 +47,13 @@ def classical_segment(rgb: np.ndarray, work_px: int = 960) -> np.ndarray:
     return lab
 
 
+def telemetry_record(tl) -> dict:
+    """What a scene (``scenes info``) and a run's manifest say of the telemetry behind the
+    poses: the file, where the heights come from, the user-given values, what was skipped."""
+    return {"file": tl.name, "source": tl.source, "height": tl.height, "user_given": dict(tl.user_given),
+            "bad_values": tl.bad_values.get("count", 0), "discontinuities": list(tl.discontinuities)}
+
+
 class UserFootage(SceneFootage):
     """A user's clip. Checks on open: the clip opens (frame count and size are read), the
     telemetry covers the clip, the mask size matches; each failure is one clear line."""
@@ -86,9 +93,11 @@ class UserFootage(SceneFootage):
             log.warning("%s: clip has %d frames, shorter than one %d-frame sequence", self.clip_path,
                         self.n_frames, self.sequence_length)
             self.n_sequences = 1
-        tl = load_telemetry(u.telemetry, time_offset_s=u.time_offset_s)
-        self.tlog_path = Path(u.telemetry) if Path(u.telemetry).suffix.lower() == ".tlog" else None
-        self.telemetry_path = Path(u.telemetry)
+        tel = Path(u.telemetry_file)
+        tl = load_telemetry(tel, time_offset_s=u.time_offset_s, **u.telemetry_values)
+        self.tlog_path = tel if tel.suffix.lower() == ".tlog" else None
+        self.telemetry_path = tel
+        self.telemetry_record = telemetry_record(tl)
         # The world origin: the first telemetry fix (the take-off point's height is 0).
         s0 = tl.samples[0]
         self.geo_ref = camera.GeoReference(s0.lat_deg, s0.lon_deg, cfg.geo.ground_alt_m)
