@@ -23,6 +23,13 @@ def _print(r: dict) -> None:
         c.print(f"skipped {r['bad_values']['count']} message(s) with impossible values, first: " +
                 "; ".join(f"{b['message']}.{b['field']} = {b['value']} at {b['t_s']:.3f} s"
                           for b in r["bad_values"]["first"]))
+    h = r.get("height") or {}
+    if h:
+        rf = h.get("rangefinder") or {}
+        c.print(f"height: {h['rule']}" + (f"; rangefinder {rf.get('in_range', 0)} in range, "
+                                          f"{rf.get('no_return', 0)} no-return (not used)" if any(rf.values()) else ""))
+    for k, v in (r.get("user_given") or {}).items():
+        c.print(f"{k} = {v:g} user-given (used for every frame instead of the stream's)")
     c.print("link: " + (" | ".join(f"{x['wall_s']:.1f} s {x['from']}->{x['to']}" for x in r["link_changes"]) or "-"))
     m = r["metrics"]
     if m["per_bin"]:
@@ -54,6 +61,16 @@ def register(app: typer.Typer) -> None:
         adaptive_goal: str = typer.Option("speed", "--adaptive-goal", help="With --tiling adaptive: speed | range."),
         max_range_m: Optional[float] = typer.Option(None, "--max-range-m",
                                                     help="With --tiling adaptive: rows beyond this range not swept."),
+        altitude_m: Optional[float] = typer.Option(None, "--altitude-m",
+                                                   help="The height flown (m above the ground), used for every "
+                                                        "frame instead of the stream's."),
+        pitch_deg: Optional[float] = typer.Option(None, "--pitch-deg",
+                                                  help="The camera pitch (degrees, -90 = straight down), used "
+                                                       "instead of the stream's gimbal pitch."),
+        height_source: str = typer.Option("auto", "--height-source",
+                                          help="auto | baro | gps | rangefinder: where heights come from (auto: "
+                                               "terrain altitude, else a downward rangefinder that agrees with the "
+                                               "barometer, else the barometer)."),
         as_json: bool = JSON_OPTION,
     ):
         """Replay a run's frames in step with live MAVLink: live pose, live distances, rolling
@@ -72,5 +89,6 @@ def register(app: typer.Typer) -> None:
         cfg = ReplayConfig(telemetry=telemetry, speed=speed, time_offset_s=time_offset_s, until_s=until_s,
                            idle_end_s=idle_end_s, first_packet_timeout_s=first_packet_timeout_s, bins=bins,
                            rerun=rerun, rerun_path=rerun_path, baud=baud,
-                           tiling=tiling_config(tiling, adaptive_goal, max_range_m))
+                           tiling=tiling_config(tiling, adaptive_goal, max_range_m), altitude_m=altitude_m,
+                           pitch_deg=pitch_deg, height_source=height_source)
         emit(replay(run_dir, cfg), as_json, _print)

@@ -70,12 +70,16 @@ def info(file: Path = typer.Argument(..., help="A MAVLink .tlog or a DJI .SRT fi
                                                       help="The take-off point's altitude above sea level (m), for "
                                                            "SRT files with absolute heights only (default: the "
                                                            "first sample's)."),
+         height_source: str = typer.Option("auto", "--height-source",
+                                           help="auto | baro | gps | rangefinder (tlog): where heights come from "
+                                                "(auto: terrain altitude, else a downward rangefinder that agrees "
+                                                "with the barometer, else the barometer)."),
          as_json: bool = JSON_OPTION):
     """Duration, message counts and rates, altitude range, gaps and bad packets of a telemetry file."""
     from rangebench.telemetry import load_telemetry
 
     log = load_telemetry(file, time_offset_s=time_offset_s, altitude_m=altitude_m, pitch_deg=pitch_deg,
-                         ground_alt_m=ground_alt_m)
+                         ground_alt_m=ground_alt_m, height_source=height_source)
     emit(log.summary(), as_json, _print_info)
 
 

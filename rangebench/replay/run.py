@@ -30,7 +30,8 @@ from rangebench.binning import assign_bins, bin_label, parse_bins
 from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.matching import IOU_MATCH, match_frame, visible_keypoints
 from rangebench.telemetry.live import LOST_AFTER_S, STALE_AFTER_S, LiveFeed, open_source
-from rangebench.telemetry.log import GAP_S, SNAP_S, interpolate
+from rangebench.telemetry.log import GAP_S, SNAP_S, check_user_values, interpolate, user_sample
+from rangebench.telemetry.streams import check_height_source
 from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
@@ -61,6 +62,13 @@ class ReplayConfig:
     baud: int = 57600
     show_table: bool = True
     tiling: object = None  # None: the run's detections.json; an AdaptiveConfig: sweep each frame from the live pose
+    altitude_m: float | None = None  # user-given height flown, instead of the stream's
+    pitch_deg: float | None = None  # user-given camera pitch, instead of the stream's gimbal
+    height_source: str = "auto"  # auto | baro | gps | rangefinder (telemetry.streams.height_rule)
+
+    def user_given(self) -> dict:
+        return {k: float(v) for k, v in (("altitude_m", self.altitude_m), ("pitch_deg", self.pitch_deg))
+                if v is not None}
 
 
 @dataclass
@@ -180,6 +188,7 @@ class _Replay:
         t_tel = float(run.t_s[i]) + self.cfg.time_offset_s
         a = streams.sample(k0)
         s = a if k0 == k1 else interpolate(a, streams.sample(k1), t_tel)
+        s = user_sample(s, altitude_m=self.cfg.altitude_m, pitch_deg=self.cfg.pitch_deg)
         pose = camera.pose_from_telemetry(s, run.ref)
         layout = None
         if self.sweeper is None:
@@ -272,8 +281,11 @@ def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
     """Replay a run against a telemetry source; writes ``replay.json`` into the run and
     returns its content. Ctrl-C ends the replay early and still writes the result."""
     run = load_replay_run(run_dir)
+    check_user_values(cfg.telemetry, altitude_m=cfg.altitude_m, pitch_deg=cfg.pitch_deg)
+    check_height_source(cfg.height_source)
     source = open_source(cfg.telemetry, speed=cfg.speed, baud=cfg.baud)
-    feed = LiveFeed(source, stale_after_s=cfg.stale_after_s, lost_after_s=cfg.lost_after_s)
+    feed = LiveFeed(source, stale_after_s=cfg.stale_after_s, lost_after_s=cfg.lost_after_s,
+                    height_source=cfg.height_source)
     try:
         rec = _open_rerun(cfg, run)
     except BaseException:
@@ -360,6 +372,7 @@ def _result(rp: _Replay, source, wall_s: float, end_reason: str) -> dict:
         "time_offset_s": cfg.time_offset_s, "end_reason": end_reason, "wall_s": wall_s,
         "received": dict(sorted(source.stats.received.items())), "packets": source.stats.packets,
         "dropped": source.stats.dropped(), "bad_values": feed.streams.bad.to_dict(),
+        "height": _height(feed, cfg), "user_given": cfg.user_given(),
         "link_state": feed.link.state, "link_changes": feed.link.changes,
         "telemetry_span_s": [P[0], P[-1]] if P else None,
         "frames": rp.counts,
@@ -375,6 +388,15 @@ def _result(rp: _Replay, source, wall_s: float, end_reason: str) -> dict:
         },
         "per_frame": rp.per_frame,
     }
+
+
+def _height(feed: LiveFeed, cfg: ReplayConfig) -> dict:
+    """Where the replay's heights came from: the stream's rule and rangefinder counts, or
+    the user-given height."""
+    out = feed.streams.summary()
+    if cfg.altitude_m is not None:
+        out["rule"] = f"{cfg.altitude_m:g} m user-given (--altitude-m); the stream's heights are not used"
+    return out
 
 
 class _NoLive:

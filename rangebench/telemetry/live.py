@@ -393,11 +393,11 @@ class LiveFeed:
     """
 
     def __init__(self, source, *, stale_after_s: float = STALE_AFTER_S, lost_after_s: float = LOST_AFTER_S,
-                 clock_match_s: float = 1.0):
+                 clock_match_s: float = 1.0, height_source: str = "auto"):
         from rangebench.telemetry.streams import StreamSet
 
         self.source = source
-        self.streams = StreamSet()
+        self.streams = StreamSet(height_source)
         self.link = LinkState(time.monotonic(), stale_after_s, lost_after_s)
         self.clock_match_s = clock_match_s
         self._offset: dict[tuple[int, int], float] = {}

@@ -241,16 +241,25 @@ def with_user_values(log: TelemetryLog, *, altitude_m: float | None = None,
     file has one; without, the camera looks along the aircraft's heading."""
     if altitude_m is None and pitch_deg is None:
         return log
-    samples, given, height = log.samples, dict(log.user_given), log.height
+    samples = [user_sample(s, altitude_m=altitude_m, pitch_deg=pitch_deg) for s in log.samples]
+    given, height = dict(log.user_given), log.height
     if altitude_m is not None:
-        samples = [replace(s, rel_alt_m=float(altitude_m), terrain_alt_m=None) for s in samples]
         given["altitude_m"] = float(altitude_m)
         height = {"kind": "user-given", "altitude_m": float(altitude_m), "fields": [],
                   "note": f"height {altitude_m:g} m user-given (altitude_m); the file's heights are not used"}
     if pitch_deg is not None:
-        samples = [_with_pitch(s, math.radians(pitch_deg)) for s in samples]
         given["pitch_deg"] = float(pitch_deg)
     return replace(log, samples=samples, user_given=given, height=height)
+
+
+def user_sample(s: TelemetrySample, *, altitude_m: float | None = None,
+                pitch_deg: float | None = None) -> TelemetrySample:
+    """One sample with the user-given height and/or camera pitch (see ``with_user_values``)."""
+    if altitude_m is not None:
+        s = replace(s, rel_alt_m=float(altitude_m), terrain_alt_m=None)
+    if pitch_deg is not None:
+        s = _with_pitch(s, math.radians(pitch_deg))
+    return s
 
 
 def _with_pitch(s: TelemetrySample, pitch_rad: float) -> TelemetrySample:

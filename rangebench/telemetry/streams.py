@@ -42,6 +42,36 @@ def _hold_at(a, b, u):
 
 
 MAX_ABS_ANGLE_RAD = 2 * math.pi + 1e-3  # MAVLink angles are -pi..pi (some send yaw 0..2pi)
+HEIGHT_SOURCES = ("auto", "baro", "gps", "rangefinder")
+# A downward rangefinder is taken as the height (automatically) only where it agrees with
+# the barometric height within this much: ground under a drone is not 600 m lower at once.
+RANGEFINDER_AGREE_M = 5.0
+RANGEFINDER_AGREE_FRACTION = 0.20
+
+
+def check_height_source(source: str) -> str:
+    """``source`` when it is one of ``HEIGHT_SOURCES``, else a ``FieldError`` naming them."""
+    if source not in HEIGHT_SOURCES:
+        from rangebench.errors import field_error
+
+        raise field_error("height_source", f"expected one of {', '.join(HEIGHT_SOURCES)}, got {source!r}")
+    return source
+
+
+def rangefinder_agrees(range_m: float, baro_m: float) -> bool:
+    """Whether a rangefinder reading agrees with the barometric height (see ``RANGEFINDER_AGREE_M``)."""
+    return abs(range_m - baro_m) <= max(RANGEFINDER_AGREE_M, RANGEFINDER_AGREE_FRACTION * abs(baro_m))
+
+
+def height_rule(source: str) -> str:
+    """What ``source`` means, in words (for outputs that use it)."""
+    return {"auto": f"ALTITUDE.altitude_terrain when sent, else a downward rangefinder (DISTANCE_SENSOR, "
+                    f"orientation 25, in range) where it agrees with the barometric height within "
+                    f"{RANGEFINDER_AGREE_M:g} m or {RANGEFINDER_AGREE_FRACTION:.0%}, else the barometric height "
+                    f"(GLOBAL_POSITION_INT.relative_alt)",
+            "baro": "the barometric height (GLOBAL_POSITION_INT.relative_alt), as asked",
+            "gps": "GPS altitude (GLOBAL_POSITION_INT.alt) minus the first fix's, as asked",
+            "rangefinder": "the downward rangefinder (DISTANCE_SENSOR, orientation 25, in range), as asked"}[source]
 
 
 def _finite_in(v, lo: float, hi: float) -> bool:
@@ -120,7 +150,8 @@ class StreamSet:
     """The vehicle's state series built from MAVLink messages of one system (the first
     that sends a GLOBAL_POSITION_INT with a fix)."""
 
-    def __init__(self):
+    def __init__(self, height_source: str = "auto"):
+        self.height_source = check_height_source(height_source)
         self.sysid: int | None = None
         self.counts: Counter = Counter()
         self.pos = Series(_hold_at)  # values: (lat_deg, lon_deg, rel_alt_m)
@@ -128,7 +159,10 @@ class StreamSet:
         self.gim = Series(_quat_at)  # q wxyz
         self.gim_earth = Series(_hold_at)  # bool
         self.terrain = Series(_lerp_at)  # m, from ALTITUDE
-        self.rangefinder = Series(_lerp_at)  # m, from a downward DISTANCE_SENSOR
+        self.rangefinder = Series(_lerp_at)  # m, from a downward DISTANCE_SENSOR reading in range
+        self.gps_alt = Series(_hold_at)  # m above sea level, GLOBAL_POSITION_INT.alt
+        self.ranges = Counter()  # downward DISTANCE_SENSOR readings: in_range, no_return; not_down
+        self.no_return = BadValues()  # the first few no-return readings, named
         self.pending: list[tuple[float, object]] = []  # messages seen before the system was known
         self.newest_t = -math.inf  # newest message time of any type
         self.bad = BadValues()  # messages skipped for an impossible field value
@@ -168,6 +202,7 @@ class StreamSet:
         if typ == "GLOBAL_POSITION_INT":
             if not (m.lat == 0 and m.lon == 0):  # no GPS fix yet
                 self.pos.add(t, (m.lat / 1e7, m.lon / 1e7, m.relative_alt / 1000.0))
+                self.gps_alt.add(t, m.alt / 1000.0)
         elif typ == "ATTITUDE":
             self.att.add(t, (m.roll, m.pitch, m.yaw))
         elif typ == "GIMBAL_DEVICE_ATTITUDE_STATUS":
@@ -178,25 +213,58 @@ class StreamSet:
             if not math.isnan(m.altitude_terrain) and m.altitude_terrain > -1000:
                 self.terrain.add(t, float(m.altitude_terrain))
         elif typ == "DISTANCE_SENSOR":
-            if m.orientation == mv.MAV_SENSOR_ROTATION_PITCH_270 and m.min_distance <= m.current_distance <= m.max_distance:
-                self.rangefinder.add(t, m.current_distance / 100.0)
+            self._file_range(t, m)
+
+    def _file_range(self, t: float, m) -> None:
+        """A downward reading inside (min_distance, max_distance) is a range; at or beyond
+        its maximum (the usual 'nothing seen', e.g. 655.35 m) or below its minimum it is
+        a no-return, counted and never a height."""
+        if m.orientation != mv.MAV_SENSOR_ROTATION_PITCH_270:
+            self.ranges["not_down"] += 1
+            return
+        if m.current_distance >= m.max_distance or m.current_distance < m.min_distance:
+            self.ranges["no_return"] += 1
+            self.no_return.note("DISTANCE_SENSOR", "current_distance", m.current_distance / 100.0, t)
+            return
+        self.ranges["in_range"] += 1
+        self.rangefinder.add(t, m.current_distance / 100.0)
 
     def caught_up(self, t: float) -> bool:
         """Whether every secondary series that exists has a value at or after ``t`` (so a
         sample at ``t`` will not change when more messages arrive in order)."""
         return all(s.last_t >= t for s in (self.att, self.gim, self.terrain, self.rangefinder) if len(s))
 
+    def _height(self, t: float, rel: float) -> tuple[float, float | None]:
+        """(relative height, height above terrain or None) at ``t`` by ``height_source``."""
+        src = self.height_source
+        if src == "baro":
+            return rel, None
+        if src == "gps":
+            return float(self.gps_alt.at(t)) - float(self.gps_alt.v[0]), None
+        rng = float(self.rangefinder.at(t)) if len(self.rangefinder) else None
+        if src == "rangefinder":
+            return rel, rng
+        if len(self.terrain):
+            return rel, float(self.terrain.at(t))
+        return rel, rng if rng is not None and rangefinder_agrees(rng, rel) else None
+
+    def summary(self) -> dict:
+        """How heights were taken: the rule and the downward rangefinder's readings."""
+        return {"height_source": self.height_source, "rule": height_rule(self.height_source),
+                "rangefinder": {k: int(self.ranges[k]) for k in ("in_range", "no_return", "not_down")},
+                "no_return_first": self.no_return.first}
+
     def sample(self, k: int) -> TelemetrySample:
         """The sample at the ``k``-th position time."""
         t = self.pos.t[k]
         lat, lon, rel = self.pos.v[k]
         roll, pitch, yaw = self.att.at(t) if len(self.att) else (0.0, 0.0, 0.0)
-        terr = self.terrain if len(self.terrain) else self.rangefinder
+        rel, terrain = self._height(t, rel)
         return TelemetrySample(
             t_s=t, lat_deg=lat, lon_deg=lon, rel_alt_m=rel, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw,
             gimbal_q_wxyz=self.gim.at(t) if len(self.gim) else None,
             gimbal_yaw_in_earth_frame=bool(self.gim_earth.at(t)) if len(self.gim_earth) else True,
-            terrain_alt_m=float(terr.at(t)) if len(terr) else None)
+            terrain_alt_m=terrain)
 
     def samples(self) -> list[TelemetrySample]:
         return [self.sample(k) for k in range(len(self.pos))]

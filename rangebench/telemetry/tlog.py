@@ -35,8 +35,8 @@ from rangebench import camera
 from rangebench.errors import file_error
 from rangebench.runio import atomic_path
 from rangebench.telemetry import mavlink as mv
-from rangebench.telemetry.log import TelemetryLog, rates
-from rangebench.telemetry.streams import StreamSet
+from rangebench.telemetry.log import GAP_S, TelemetryLog, describe_discontinuity, jumps, monotone_times, rates
+from rangebench.telemetry.streams import StreamSet, height_rule
 from rangebench.types import TelemetrySample
 
 log = logging.getLogger(__name__)
@@ -152,22 +152,45 @@ def write_tlog(path: str | Path, samples: Sequence[TelemetrySample], *, system_i
 
 # ----------------------------------------------------------------------------- reading
 
-def records_to_log(records, *, path: Path | None, bad_packets: int = 0) -> TelemetryLog:
+def records_to_log(records, *, path: Path | None, bad_packets: int = 0, height_source: str = "auto") -> TelemetryLog:
     """Build a ``TelemetryLog`` from decoded tlog records (``mavlink.Record``), times
-    relative to the first record. Raises ``RangebenchError`` when there is no position."""
+    relative to the first record. Raises ``RangebenchError`` when there is no position.
+    A record whose time goes back is dropped, not sorted into another's place, and a
+    second log appended to the first (time restarting) is not read: both are listed in
+    ``discontinuities`` (``log.monotone_times``). ``height_source``: see
+    ``streams.height_rule``."""
     name = str(path) if path is not None else "telemetry"
     if not records:
         raise file_error(name, "no MAVLink messages")
     t0 = records[0].t_us
-    streams = StreamSet()
+    keep, events = monotone_times([(r.t_us - t0) / 1e6 for r in records], restart_within_s=GAP_S)
+    for e in events:
+        e["record"] = e.pop("index") + 1
+    streams = StreamSet(height_source)
     times_by_type: dict[str, list[float]] = defaultdict(list)
-    for r in records:
+    for r, k in zip(records, keep):
         t = (r.t_us - t0) / 1e6
         if r.msg.get_type() == "BAD_DATA":
             bad_packets += 1
             continue
+        if not k:
+            continue
         streams.add(t, r.msg)
         times_by_type[r.msg.get_type()].append(t)
+    _require_position(name, streams)
+    _warn(name, streams, events)
+    samples = streams.samples()
+    if height_source == "rangefinder" and not len(streams.rangefinder):
+        raise file_error(name, f"height_source rangefinder: no downward DISTANCE_SENSOR reading in range "
+                               f"({streams.ranges['no_return']} no-return, {streams.ranges['not_down']} not "
+                               f"pointing down)")
+    disc = sorted(events + jumps(samples), key=lambda e: e["t_s"])
+    return TelemetryLog(samples, path=path, messages=dict(streams.counts), rate_hz=rates(times_by_type),
+                        bad_packets=bad_packets, t0_unix_us=t0, source="tlog", bad_values=streams.bad.to_dict(),
+                        height=_height_record(streams, samples), discontinuities=disc)
+
+
+def _require_position(name: str, streams: StreamSet) -> None:
     counts = streams.counts
     if not counts.get("GLOBAL_POSITION_INT"):
         seen = ", ".join(f"{k} x{v}" for k, v in counts.most_common(6))
@@ -178,16 +201,31 @@ def records_to_log(records, *, path: Path | None, bad_packets: int = 0) -> Telem
             raise file_error(name, f"no usable position: {streams.bad.count} message(s) had impossible values and "
                                    f"were skipped (first: {streams.bad.describe_first()}); the rest have no GPS fix")
         raise file_error(name, "no position messages with a GPS fix (all GLOBAL_POSITION_INT have lat = lon = 0)")
+
+
+def _warn(name: str, streams: StreamSet, events: list[dict]) -> None:
     if streams.bad.count:
         log.warning("%s: skipped %d message(s) with impossible values (first: %s)", name, streams.bad.count,
                     streams.bad.describe_first())
     if not len(streams.att) and not len(streams.gim):
         log.warning("%s: no ATTITUDE and no gimbal attitude: assuming a level vehicle", name)
-    return TelemetryLog(streams.samples(), path=path, messages=dict(counts), rate_hz=rates(times_by_type),
-                        bad_packets=bad_packets, t0_unix_us=t0, source="tlog", bad_values=streams.bad.to_dict())
+    for e in events:
+        log.warning("%s: %s", name, describe_discontinuity(e))
 
 
-def read_tlog(path: str | Path) -> TelemetryLog:
+def _height_record(streams: StreamSet, samples: list[TelemetrySample]) -> dict:
+    """Where the heights of a log come from (``TelemetryLog.height``)."""
+    n_terrain = sum(s.terrain_alt_m is not None for s in samples)
+    out = {"kind": "relative", **streams.summary(), "samples_above_terrain": n_terrain,
+           "note": f"height from {height_rule(streams.height_source)}"}
+    if streams.height_source == "auto" and len(streams.rangefinder) and not len(streams.terrain):
+        out["note"] += f" ({n_terrain} of {len(samples)} samples from the rangefinder)"
+    if streams.ranges["no_return"]:
+        out["note"] += f"; {streams.ranges['no_return']} rangefinder no-return reading(s) not used"
+    return out
+
+
+def read_tlog(path: str | Path, *, height_source: str = "auto") -> TelemetryLog:
     """Read a ``.tlog``. ``RangebenchError`` (one line naming the file) when it is missing,
     empty, not MAVLink, truncated mid-record or has no position; garbage between packets
     is skipped and counted in ``bad_packets``."""
@@ -206,4 +244,4 @@ def read_tlog(path: str | Path) -> TelemetryLog:
                                f"(the file ends mid-packet after {len(fr.records)} good records)")
     if fr.bad_packets:
         log.warning("%s: skipped %d damaged stretches (%d bytes)", path, fr.bad_packets, fr.bad_bytes)
-    return records_to_log(fr.records, path=path, bad_packets=fr.bad_packets)
+    return records_to_log(fr.records, path=path, bad_packets=fr.bad_packets, height_source=height_source)
