@@ -292,3 +292,14 @@ def test_user_scene_yaml_gives_the_height_and_says_so(tmp_path):
     with pytest.raises(RangebenchError, match=r"mine\.yaml: user\.telemetry\.altitude_m: expected input should be "
                                               r"greater than 0, got -5$"):
         scene("{file: m2.SRT, altitude_m: -5}")
+
+
+def test_gps_order_is_decided_per_style_in_a_mixed_file():
+    """A Matrice subtitle (latitude first, height with a unit) after Phantom ones
+    (longitude first, decided by a longitude of 149): each keeps its own order."""
+    text = _srt(["HOME(149.0251,-20.2532) 2017.8.5 14:11:51\nGPS(149.0251,-20.2533,16) BAROMETER:1.9",
+                 "GPS(-20.2534,149.0252,0.0M) BAROMETER:2.0M"], dt_s=1.0)
+    log = parse_srt(text, "mix.SRT")
+    assert [(s.lat_deg, s.lon_deg) for s in log.samples] == [(-20.2533, 149.0251), (-20.2534, 149.0252)]
+    assert log.srt["gps_order"] == ("longitude first: GPS of subtitle 1 starts with 149.025; latitude first: GPS "
+                                    "of subtitle 2 ends with 149.025")

@@ -305,7 +305,7 @@ def monotone_times(times_s: Sequence[float], restart_within_s: float = GAP_S) ->
         if t[k] >= last:
             if _is_spike(t, k, last, restart_within_s):
                 keep[k] = False
-                events.append({"kind": "time_jump", "t_s": last, "to_t_s": t[k], "index": k, "dropped": 1})
+                events.append({"kind": "time_jump", "t_s": t[k + 1], "to_t_s": t[k], "index": k, "dropped": 1})
                 continue
             last = t[k]
             first = t[k] if first is None else first
@@ -371,7 +371,7 @@ def describe_discontinuity(e: dict) -> str:
         return (f"time restarts {e['t_s']:.3f} -> {e['to_t_s']:.3f} s{where}: a second log appended? its "
                 f"{e['dropped']} record(s) not used")
     if k == "time_jump":
-        return f"time jumps ahead to {e['to_t_s']:.3f} s after {e['t_s']:.3f} s{where}: that record not used"
+        return f"a record stamped {e['to_t_s']:.3f} s among records at {e['t_s']:.3f} s{where}: not used"
     if k == "time_back":
         return f"time goes back {e['t_s']:.3f} -> {e['to_t_s']:.3f} s{where}: that record not used"
     return str(e)

@@ -22,8 +22,9 @@ point; ``abs_alt`` and ``altitude`` above sea level. A subtitle with only an abs
 height gets height = altitude - ground altitude (``ground_alt_m``, else the first such
 subtitle's altitude), and the log's ``height`` says which was done. Longitude and
 latitude in ``GPS(a, b, ..)`` are told apart by range (|value| > 90 is a longitude) in any
-GPS or HOME record of the file; where no value decides, a third value with a unit
-(``0.0M``) marks the latitude-first Matrice style, else DJI's longitude-first order.
+GPS or HOME record of the file written in the same style; where no value decides, a
+third value with a unit (``0.0M``) marks the latitude-first Matrice style, else DJI's
+longitude-first order.
 
 Records without a fix (``N/A``, latitude = longitude = 0), damaged records (a value that
 is no number, a field missing, the cut end of a file) and records with an impossible
@@ -100,8 +101,26 @@ def _first_key(rec: sf.Record, keys) -> tuple[str, object] | None:
 
 # ----------------------------------------------------------------------------- file-level decisions
 
-def gps_order(recs: list[sf.Record]) -> tuple[bool, str]:
-    """(longitude first?, why) for the ``GPS(a, b, ..)`` / ``HOME(a, b)`` records of a file."""
+def gps_style(rec: sf.Record) -> str:
+    """'unit' for ``GPS(a, b, 0.0M)`` (a height with a unit: the Matrice style), else 'plain'."""
+    units = rec.tuple_units.get("gps", [])
+    return "unit" if len(units) >= 3 and units[2] in ("m", "M") else "plain"
+
+
+def gps_order(recs: list[sf.Record]) -> dict[str, tuple[bool, str]]:
+    """Per GPS style of the file (``gps_style``): (longitude first?, why), decided by
+    range in any GPS or HOME record of that style, else by the style's own order."""
+    out = {}
+    for style in sorted({gps_style(r) for r in recs if "gps" in r.tuples}):
+        group = [r for r in recs if "gps" in r.tuples and gps_style(r) == style]
+        out[style] = _order_by_range(group) or (
+            (False, "latitude first: GPS(lat, lon, altitude with a unit) as the Matrice series writes it")
+            if style == "unit" else
+            (True, "longitude first: DJI's GPS(lon, lat, ..) order (no value of the file decides it by range)"))
+    return out
+
+
+def _order_by_range(recs: list[sf.Record]) -> tuple[bool, str] | None:
     for r in recs:
         for name in ("gps", "home"):
             t = r.tuples.get(name, [])
@@ -111,11 +130,7 @@ def gps_order(recs: list[sf.Record]) -> tuple[bool, str]:
                     return True, f"longitude first: {name.upper()} of subtitle {r.index} starts with {a:g}"
                 if abs(b) > 90 >= abs(a):
                     return False, f"latitude first: {name.upper()} of subtitle {r.index} ends with {b:g}"
-    for r in recs:
-        units = r.tuple_units.get("gps", [])
-        if len(units) >= 3 and units[2] in ("m", "M"):
-            return False, "latitude first: GPS(lat, lon, altitude with a unit) as the Matrice series writes it"
-    return True, "longitude first: DJI's GPS(lon, lat, ..) order (no value of the file decides it by range)"
+    return None
 
 
 def time_base(recs: list[sf.Record]) -> str:
@@ -142,7 +157,7 @@ def _record_time(rec: sf.Record, base: str, t0) -> float:
 
 # ----------------------------------------------------------------------------- one subtitle
 
-def _position(rec: sf.Record, lon_first: bool) -> tuple[float, float]:
+def _position(rec: sf.Record, orders: dict) -> tuple[float, float]:
     lat, lon = _first_key(rec, _LAT_KEYS), _first_key(rec, _LON_KEYS)
     if lat is not None and lon is not None:
         out = _check(lat[0], lat[1], "lat"), _check(lon[0], lon[1], "lon")
@@ -151,7 +166,7 @@ def _position(rec: sf.Record, lon_first: bool) -> tuple[float, float]:
         if len(g) < 2:
             raise Skip("damaged", "GPS", ",".join(str(v) for v in g))
         a, b = g[0], g[1]
-        lat_v, lon_v = (b, a) if lon_first else (a, b)
+        lat_v, lon_v = (b, a) if orders[gps_style(rec)][0] else (a, b)
         out = _check("GPS", lat_v, "lat"), _check("GPS", lon_v, "lon")
     elif lat is not None or lon is not None:
         raise Skip("damaged", "longitude" if lat is not None else "latitude", "missing")
@@ -192,8 +207,8 @@ def _angles(rec: sf.Record, tuple_name: str, prefix: str) -> tuple | None:
     return (pitch, roll or 0.0, yaw)
 
 
-def _fields(rec: sf.Record, t_s: float, lon_first: bool, altitude_m: float | None) -> _Fields:
-    lat, lon = _position(rec, lon_first)
+def _fields(rec: sf.Record, t_s: float, orders: dict, altitude_m: float | None) -> _Fields:
+    lat, lon = _position(rec, orders)
     kind, hfield, h = ("user", "altitude_m", altitude_m) if altitude_m is not None else _height(rec)
     gimbal = _angles(rec, "g.pry", "gb")
     if gimbal is not None and gimbal[0] is None:
@@ -251,7 +266,7 @@ def _no_samples_error(path, skips: Counter, bad: BadValues):
                             f"{bad.describe_first()})")
 
 
-def _read_fields(recs, base, lon_first, altitude_m, bad: BadValues, skips: Counter) -> list[_Fields]:
+def _read_fields(recs, base, orders, altitude_m, bad: BadValues, skips: Counter) -> list[_Fields]:
     t0 = min((r.date_time for r in recs if r.date_time is not None), default=None)
     out = []
     for r in recs:
@@ -260,7 +275,7 @@ def _read_fields(recs, base, lon_first, altitude_m, bad: BadValues, skips: Count
             if r.cut:
                 raise Skip("damaged", "end of file", "cut short")
             t_s = _record_time(r, base, t0)
-            out.append(_fields(r, t_s, lon_first, altitude_m))
+            out.append(_fields(r, t_s, orders, altitude_m))
         except Skip as s:
             skips[s.kind] += 1
             bad.note(f"subtitle {r.index}", s.field, s.value, t_s)
@@ -321,9 +336,9 @@ def parse_srt(text: str, path: str | Path = "telemetry.SRT", *, altitude_m: floa
     recs[-1].cut = not text.endswith("\n") and len(recs) > 1 and sf.looks_cut(blocks[-1])
     base = time_base(recs)
     _refuse_when_missing(path, recs, base, altitude_m)
-    lon_first, order_why = gps_order(recs)
+    orders = gps_order(recs)
     bad, skips = BadValues(), Counter()
-    fields = _read_fields(recs, base, lon_first, altitude_m, bad, skips)
+    fields = _read_fields(recs, base, orders, altitude_m, bad, skips)
     if not fields:
         raise _no_samples_error(path, skips, bad)
     fields, time_events = _in_time_order(fields)
@@ -332,7 +347,7 @@ def parse_srt(text: str, path: str | Path = "telemetry.SRT", *, altitude_m: floa
     samples = [sample_of(f, ground) for f in fields]
     disc = sorted(time_events + _kind_changes(fields) + jumps(samples, [f.index for f in fields], "subtitle"),
                   key=lambda e: e["t_s"])
-    info = {"time_from": base, "gps_order": order_why if any("gps" in r.tuples for r in recs) else None,
+    info = {"time_from": base, "gps_order": "; ".join(why for _, why in orders.values()) or None,
             "subtitles": len(recs), "skipped": {k: skips[k] for k in ("no_fix", "damaged", "impossible")}}
     if base == "date-time lines":
         info["first_date_time"] = min(r.date_time for r in recs if r.date_time is not None).isoformat(sep=" ")
