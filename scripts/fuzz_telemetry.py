@@ -5,9 +5,11 @@
 
 Parsers: ``tlog`` (checksum-valid packets re-packed with hostile field values, plus
 flipped bytes, through the reader that ``telemetry info``, ``scenes`` and ``place``
-use), ``srt`` (DJI subtitles with overflowing numbers and damaged structure) and
-``live`` (the UDP datagram scanner and the live stream filing of replay, fed hostile
-packets and garbage). A case passes when it gives a log or one ``RangebenchError``
+use), ``srt`` (DJI subtitles with overflowing numbers and damaged structure),
+``srt-dialects`` (subtitles mixed from every DJI dialect in one file, with N/A, 1e999,
+lost brackets and time lines, CRLF, BOM, cut ends, read as is, with a user-given height
+or a ground altitude) and ``live`` (the UDP datagram scanner and the live stream filing
+of replay, fed hostile packets and garbage). A case passes when it gives a log or one ``RangebenchError``
 line; a crash is any other exception, a hang a case that takes longer than
 ``--hang-s``. Case ``k`` of a parser is seeded with ``k``: a crash is reproduced with
 ``--only PARSER --first K --cases 1``.
@@ -32,7 +34,7 @@ import numpy as np  # noqa: E402
 from rangebench.errors import RangebenchError  # noqa: E402
 from rangebench.telemetry import encode_tlog, parse_srt  # noqa: E402
 from rangebench.telemetry import mavlink as mv  # noqa: E402
-from rangebench.telemetry.hostile import mutate_srt, mutate_tlog  # noqa: E402
+from rangebench.telemetry.hostile import dialect_srt, mutate_srt, mutate_tlog  # noqa: E402
 from rangebench.telemetry.streams import StreamSet  # noqa: E402
 from rangebench.telemetry.tlog import records_to_log  # noqa: E402
 from rangebench.types import TelemetrySample  # noqa: E402
@@ -81,6 +83,19 @@ def case_srt(text: str, rng: np.random.Generator) -> None:
     json.dumps(log.summary(), allow_nan=False)
 
 
+def case_srt_dialects(_: str, rng: np.random.Generator) -> None:
+    """Subtitles mixed from every DJI dialect with hostile values, then mutated; read
+    as is, with a user-given height and with a ground altitude."""
+    text = dialect_srt(rng)
+    if rng.random() < 0.5:
+        text = mutate_srt(text, rng)
+    kw = [{}, {"altitude_m": 50.0}, {"ground_alt_m": 210.0}][int(rng.integers(3))]
+    log = parse_srt(text, "fuzz.SRT", **kw)
+    json.dumps(log.summary(), allow_nan=False)
+    assert all(np.isfinite([s.t_s, s.lat_deg, s.lon_deg, s.rel_alt_m]).all() for s in log.samples)
+    assert all(b.t_s >= a.t_s for a, b in zip(log.samples, log.samples[1:]))
+
+
 def case_live(buf: bytes, rng: np.random.Generator) -> None:
     """Hostile packets as UDP datagrams, with garbage datagrams between, through the
     scanner and the live stream filing (what ``replay`` does with a live link)."""
@@ -103,9 +118,12 @@ def case_live(buf: bytes, rng: np.random.Generator) -> None:
     assert all(np.isfinite([s.lat_deg, s.lon_deg, s.rel_alt_m, s.yaw_rad]).all() for s in samples)
 
 
+PARSERS = ("tlog", "srt", "srt-dialects", "live")
+
+
 def run(parser: str, cases: int, first: int, hang_s: float) -> dict:
-    fn = {"tlog": case_tlog, "srt": case_srt, "live": case_live}[parser]
-    inp = BASE_SRT if parser == "srt" else base_tlog()
+    fn = {"tlog": case_tlog, "srt": case_srt, "srt-dialects": case_srt_dialects, "live": case_live}[parser]
+    inp = BASE_SRT if parser.startswith("srt") else base_tlog()
     crashes: Counter = Counter()
     examples: dict[str, int] = {}
     hangs: list[int] = []
@@ -141,17 +159,17 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", type=int, default=10_000)
     ap.add_argument("--first", type=int, default=0)
-    ap.add_argument("--only", choices=("tlog", "srt", "live"))
+    ap.add_argument("--only", choices=PARSERS)
     ap.add_argument("--hang-s", type=float, default=5.0, help="a case slower than this is a hang")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     logging.disable(logging.WARNING)  # the readers' warnings about skipped values, once per case
-    results = [run(p, a.cases, a.first, a.hang_s) for p in ((a.only,) if a.only else ("tlog", "srt", "live"))]
+    results = [run(p, a.cases, a.first, a.hang_s) for p in ((a.only,) if a.only else PARSERS)]
     if a.json:
         print(json.dumps({"results": results}))
     else:
         for r in results:
-            print(f"{r['parser']:>5}: {r['cases']} cases, {r['ok']} parsed, {r['one_line_errors']} one-line errors, "
+            print(f"{r['parser']:>12}: {r['cases']} cases, {r['ok']} parsed, {r['one_line_errors']} one-line errors, "
                   f"{r['crashes']} crashes, {r['hangs']} hangs ({r['wall_s']} s)")
             for c in r["crash_kinds"]:
                 print(f"       {c['n']} x {c['what']} (first case {c['first_case']}: {c['message']})")

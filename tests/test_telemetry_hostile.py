@@ -267,3 +267,20 @@ def test_seeded_mutations_reproduce():
     a = mutate_tlog(_BASE, np.random.default_rng(5))
     assert a == mutate_tlog(_BASE, np.random.default_rng(5)) and a != _BASE
     assert mutate_srt(SRT, np.random.default_rng(5)) == mutate_srt(SRT, np.random.default_rng(5))
+
+
+@pytest.mark.parametrize("first", [0, 100])
+def test_fuzz_srt_dialects_mixed_and_hostile(first):
+    """Subtitles mixed from every DJI dialect with N/A, 1e999, lost brackets, cut ends
+    (``hostile.dialect_srt``): a log with finite, time-ordered samples or one line."""
+    from rangebench.telemetry.hostile import dialect_srt
+
+    for k in range(first, first + 100):
+        text = dialect_srt(np.random.default_rng([17, k]))
+        _parse_or_one_line(text)
+        try:
+            log = parse_srt(text, "f.SRT", altitude_m=50.0)
+        except RangebenchError:
+            continue
+        assert all(b.t_s >= a.t_s for a, b in zip(log.samples, log.samples[1:]))
+        assert {s.rel_alt_m for s in log.samples} == {50.0}

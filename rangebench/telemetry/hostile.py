@@ -108,3 +108,64 @@ def mutate_srt(text: str, rng: np.random.Generator) -> str:
         junk = "".join(chr(int(c)) for c in rng.integers(32, 127, size=int(rng.integers(1, 40))))
         lines.insert(k, junk)
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- DJI dialects
+
+# One subtitle body per DJI dialect (``srt.py``), with {lat} {lon} {h} {pitch} {yaw} {k} slots.
+SRT_DIALECTS = (
+    '<font size="28">FrameCnt: {k}, DiffTime: 33ms\n2024-05-11 09:14:10.{ms}\n[iso: 100] [focal_len: 24.00] '
+    '[latitude: {lat}] [longitude: {lon}] [rel_alt: {h} abs_alt: 413.9] [gb_yaw: {yaw} gb_pitch: {pitch} '
+    'gb_roll: 0.0] </font>',
+    '<font size="36">FrameCnt : {k}, DiffTime : 16ms\n2020-04-02 15:19:58,{ms},764\n[iso : 120] [focal_len : 240] '
+    '[latitude : {lat}] [longtitude : {lon}] [altitude: {h}] </font>',
+    '<font size="36">SrtCnt : {k}, DiffTime : 33ms\n[latitude: {lat}] [longitude: {lon}] [altitude: {h}] </font>',
+    '2022.06.21 16:06:{s}\nGPS({lat},{lon},0.0M) BAROMETER:{h}M',
+    'HOME({lon},{lat}) 2017.8.5 14:11:{s}\nGPS({lon},{lat},16) Hb:{h} Hs:{h}\nISO:100 TV:60 EV: 0 IR:F2.8',
+    'HOME({lon},{lat}) 2018.08.19 08:00:{s}\nGPS({lon},{lat},11) BAROMETER:{h}\nISO:100 Shutter:60 EV: Fnum:2.2',
+    'F/5.6, SS 400, ISO 100, EV 0, GPS ({lon}, {lat}, 15), HOME ({lon}, {lat}, -57.98m), D 698.70m, H {h}m, '
+    'H.S 0.00m/s, V.S n/a, F.PRY (2.7°, -7.0°, {yaw}°), G.PRY ({pitch}°, 0.0°, {yaw}°)',
+    'F/2.8, SS 30.15, ISO 260, EV -1.7, GPS ({lon}, {lat}, 17), D 221.21m, H {h}m, H.S n/a, V.S n/a',
+)
+SRT_HOSTILE_VALUES = ("N/A", "n/a", "1e999", "-1e999", "nan", "inf", "", "9" * 400, "0", "-0", "91", "-181",
+                      "1.2.3", "12abc", "°", "1e-400", "4294967296", "1/0")
+
+
+def _srt_time(t_s: float) -> str:
+    ms = int(round(t_s * 1000))
+    return f"{ms // 3_600_000:02d}:{ms // 60_000 % 60:02d}:{ms // 1000 % 60:02d},{ms % 1000:03d}"
+
+
+def _srt_value(rng: np.random.Generator, good: str, p_hostile: float) -> str:
+    return SRT_HOSTILE_VALUES[int(rng.integers(len(SRT_HOSTILE_VALUES)))] if rng.random() < p_hostile else good
+
+
+def dialect_srt(rng: np.random.Generator, n: int | None = None) -> str:
+    """An SRT text of ``n`` subtitles, each in a dialect drawn at random (mixed formats
+    in one file), some values hostile (N/A, 1e999, garbage), some brackets or time lines
+    missing, CRLF or a BOM now and then, and sometimes cut short."""
+    n = int(rng.integers(1, 30)) if n is None else n
+    p_hostile = float(rng.choice([0.0, 0.05, 0.3]))
+    one_dialect = rng.random() < 0.5
+    d0 = int(rng.integers(len(SRT_DIALECTS)))
+    dt = float(rng.choice([1 / 30, 1 / 60, 1.0]))
+    blocks = []
+    for k in range(n):
+        body = SRT_DIALECTS[d0 if one_dialect else int(rng.integers(len(SRT_DIALECTS)))]
+        vals = {"lat": f"{36.6 + 1e-5 * k:.6f}", "lon": f"{-6.1 - 1e-5 * k:.6f}", "h": f"{20 + 0.1 * k:.2f}",
+                "pitch": "-45.0", "yaw": "110.4", "k": str(k + 1), "ms": f"{(33 * k) % 1000:03d}",
+                "s": f"{(17 + k) % 60:02d}"}
+        body = body.format(**{key: _srt_value(rng, v, p_hostile) for key, v in vals.items()})
+        if rng.random() < p_hostile:  # a bracket or parenthesis lost
+            body = body.replace(str(rng.choice(["[", "]", "(", ")", "<font", ":"])), "", 1)
+        t = max(0.0, k * dt + (float(rng.normal(0, 2)) if rng.random() < p_hostile / 3 else 0.0))
+        time_line = "" if rng.random() < p_hostile / 3 else f"{_srt_time(t)} --> {_srt_time(t + dt)}\n"
+        blocks.append(f"{k + 1}\n{time_line}{body}\n")
+    text = "\n".join(blocks)
+    if rng.random() < 0.2:
+        text = text.replace("\n", "\r\n")
+    if rng.random() < 0.1:
+        text = "\ufeff" + text
+    if rng.random() < 0.2:
+        text = text[:int(rng.integers(1, len(text) + 1))]
+    return text
