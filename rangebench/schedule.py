@@ -387,6 +387,29 @@ def ray_available() -> bool:
     return importlib.util.find_spec("ray") is not None
 
 
+RAY_CONNECT_TIMEOUT_S = 30.0  # Ray itself retries an unreachable address for minutes
+
+
+def check_ray_address(address: str | None, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """One line (``FieldError`` on ``ray``) when nothing answers at a cluster address
+    (``HOST:PORT`` or ``ray://HOST:PORT``) within ``timeout_s``; 'auto' and addresses
+    without a port are left to Ray."""
+    if address is None or address == "auto":
+        return
+    hostport = address.split("://", 1)[-1].split("/", 1)[0]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except socket.timeout:
+        raise field_error("ray", f"{address}: no Ray cluster answered within {timeout_s:g} s") from None
+    except (OSError, ValueError, OverflowError) as e:
+        why = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+        raise field_error("ray", f"{address}: could not reach a Ray cluster ({why.lower()})") from None
+
+
 def _ray_init(workers: Workers):
     """Connect to (or start, for "auto") a Ray cluster; returns (ray, started_here)."""
     try:
@@ -395,6 +418,7 @@ def _ray_init(workers: Workers):
         raise field_error("ray", "needs the Ray extra: pip install 'rangebench[ray]'") from None
     if ray.is_initialized():
         return ray, False
+    check_ray_address(workers.ray)
     kw = dict(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     try:
         if workers.ray == "auto":

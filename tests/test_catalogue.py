@@ -93,6 +93,25 @@ def _evil_pt(d: Path) -> Path:
     return d / "evil-pose.pt"
 
 
+def _raw_pickle_pt(d: Path) -> Path:
+    """A .pt written by pickle.dump (no torch zip): loading it would create ``d/CODE_RAN``."""
+    import pickle
+
+    from tests.test_model_safety import _Payload
+
+    with open(d / "evil-raw.pt", "wb") as f:
+        pickle.dump({"model": _Payload(d / "CODE_RAN")}, f)
+    return d / "evil-raw.pt"
+
+
+def _detection_pt(d: Path) -> Path:
+    """An ultralytics detection (not pose) model, built from its yaml (untrained)."""
+    from ultralytics import YOLO
+
+    YOLO("yolo11n.yaml").save(str(d / "det.pt"))
+    return d / "det.pt"
+
+
 SRT_OK = ("1\n00:00:00,000 --> 00:00:00,033\nFrameCnt: 1 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n\n"
           "2\n00:00:00,033 --> 00:00:00,066\nFrameCnt: 2 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n")
 
@@ -125,6 +144,7 @@ class Case:
     message: str  # regex the one stderr line must match (after 'error: ')
     code: int = 1
     needs_run: bool = False
+    env: Callable | None = None  # (tmp_dir) -> extra environment of the command
 
 
 def _run_with(run: Path, name: str, data) -> Path:
@@ -219,6 +239,29 @@ CASES = [
          r"refused\. Rerun with --trust-model-code", needs_run=True),
     Case("model-runs-code-openvino", lambda d, r: ["eval", "--run", r, "--model", _evil_pt(d)],
          r"evil-pose\.pt: this pose model file needs code to load", needs_run=True),
+    Case("model-raw-pickle", lambda d, r: ["eval", "--run", r, "--model", _raw_pickle_pt(d), "--backend", "torch"],
+         r"evil-raw\.pt: this pose model file needs code to load \(posix\.system\), which could run anything; "
+         r"refused", needs_run=True),
+    Case("model-detection-not-pose", lambda d, r: ["eval", "--run", r, "--model", _detection_pt(d)],
+         r"^error: /\S+/det\.pt: a detect model, not a pose model", needs_run=True),
+    # --- issue 24: commands that crashed or hung, silent wrong results
+    Case("detector-curve-footage-not-rendered", lambda d, r: ["detector-curve", "--backend", "torch", "--scene", "park"],
+         r"scene park: footage not rendered yet at \S+/foot/park/\w+ \(run: rangebench scenes render park\)",
+         env=lambda d: {"RANGEBENCH_FOOTAGE": str(d / "foot")}),
+    Case("place-out-is-a-file", lambda d, r: ["place", "--scene", "park", "--sequences", "1", "--size", "384x216",
+                                              "--out", _write(d / "notes.txt", "my notes")],
+         r"notes\.txt: is an existing file, not a folder; choose another --out or move the file"),
+    Case("workers-0", lambda d, r: ["place", "--workers", "0", "--out", d / "o"],
+         r"Invalid value for '--workers': .*1 \(see \S+.* place --help\)", code=2),
+    Case("ray-nothing-listening", lambda d, r: ["place", "--ray", "127.0.0.1:1", "--out", d / "o"],
+         r"--ray: 127\.0\.0\.1:1: could not reach a Ray cluster \(connection refused\)"),
+    Case("eval-manifest-sequences-object", lambda d, r: ["eval", "--run", _manifest_with(
+        r, sequences={"0": {"index": 0, "frame_start": 0, "frame_stop": 3}})],
+         r"run/manifest\.json: sequences: expected a list of \{index, frame_start, frame_stop\}, got an object",
+         needs_run=True),
+    Case("eval-manifest-newer-format", lambda d, r: ["eval", "--run", _manifest_with(r, format_version=2)],
+         r"run/manifest\.json: format_version 2 is newer than this rangebench reads \(format_version 1\): update "
+         r"rangebench to read this run", needs_run=True),
     Case("model-not-a-model", lambda d, r: ["eval", "--run", r, "--model", _write(d / "m.pt", b"not a model"),
                                             "--backend", "torch"],
          r"m\.pt", needs_run=True),
@@ -233,7 +276,7 @@ def test_catalogue_case(case: Case, tmp_path, request):
         shutil.copytree(request.getfixturevalue("evaluated_run"), run)
     args = case.make(tmp_path, run)
     before = snapshot(tmp_path)
-    r = run_cli(*args, timeout=300)
+    r = run_cli(*args, timeout=300, env=case.env(tmp_path) if case.env else None)
     assert r.returncode == case.code, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr

@@ -20,9 +20,11 @@ DEVICE_OPTION = typer.Option("cpu", "--device", metavar="cpu|cuda|cuda:N",
 def workers_from_cli(workers: int, ray: str | None, device: str = "cpu"):
     """A ``rangebench.schedule.Workers`` from the options (``device``: the detector's,
     already resolved; a cuda one asks Ray for one GPU per unit)."""
-    from rangebench.schedule import Workers
+    from rangebench.schedule import Workers, check_ray_address
 
-    return Workers(processes=int(workers), ray=ray, gpus_per_unit=int(device.startswith("cuda")))
+    w = Workers(processes=int(workers), ray=ray, gpus_per_unit=int(device.startswith("cuda")))
+    check_ray_address(w.ray)  # before any work: Ray would retry an address where nothing listens for minutes
+    return w
 
 
 def detector_device(device: str, backend: str, model: str | None, ray: str | None) -> str:

@@ -52,15 +52,41 @@ def configure_output() -> None:
     progress.configure(progress.ConsoleReporter(err_console))
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Entry point: bad input ends in one line on stderr and exit code 1."""
+def _click_exceptions():
+    """The click exception classes typer raises (typer >= 0.2x carries its own click)."""
     try:
-        app(args=argv)  # standalone: click prints usage errors itself (exit 2)
+        from typer._click import exceptions
+    except ImportError:
+        from click import exceptions
+    return exceptions
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: bad input ends in one line on stderr, exit code 1 (a bad value in a
+    file or option the library checks) or 2 (an option the command line itself refuses)."""
+    ex = _click_exceptions()
+    try:
+        rv = app(args=argv, standalone_mode=False)
     except RangebenchError as e:
         from rangebench.commands.flags import cli_message
 
         sys.stderr.write(f"error: {cli_message(e)}\n")
         sys.exit(1)
+    except ex.NoArgsIsHelpError as e:
+        e.show()
+        sys.exit(e.exit_code)
+    except ex.UsageError as e:  # was click's five-line box; the README promises one line
+        hint = f" (see {e.ctx.command_path} --help)" if e.ctx is not None else ""
+        sys.stderr.write(f"error: {' '.join(e.format_message().split())}{hint}\n")
+        sys.exit(e.exit_code)
+    except ex.ClickException as e:
+        sys.stderr.write(f"error: {' '.join(e.format_message().split())}\n")
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        sys.stderr.write("Aborted!\n")
+        sys.exit(1)
+    if isinstance(rv, int) and rv:
+        sys.exit(rv)
 
 
 if __name__ == "__main__":

@@ -159,6 +159,9 @@ def exported_model(weights: Path, backend: str, imgsz: int, trust_model_code: bo
             model = YOLO(str(tmp / weights.name), task="pose")
         except Exception as e:
             raise RangebenchError(f"{weights}: could not load as an ultralytics pose model ({_one_line(e)})") from None
+        own = _own_task(model)
+        if own not in (None, "pose"):  # before a minute of export for nothing
+            raise RangebenchError(f"{weights}: a {own} model, not a pose model (no keypoint head)")
         t0 = time.perf_counter()
         log.info("exporting %s to %s at imgsz %d (once; cached in %s)", weights, backend, imgsz, final)
         model.export(format=backend, imgsz=imgsz, dynamic=True, half=False, batch=1, verbose=False)
@@ -174,6 +177,16 @@ def exported_model(weights: Path, backend: str, imgsz: int, trust_model_code: bo
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return final / name
+
+
+def _own_task(model) -> str | None:
+    """The task a loaded ultralytics model was built for (its head), None when unknown."""
+    try:
+        from ultralytics.nn.tasks import guess_model_task
+
+        return guess_model_task(model.model)
+    except Exception:  # an ultralytics without it, or a model it cannot read: the load checks later
+        return None
 
 
 @dataclass(frozen=True)
@@ -213,8 +226,9 @@ class PoseDetector:
         if self.format != "torch" and not meta.get("dynamic", False):
             imgsz = meta.get("imgsz", [cfg.imgsz, cfg.imgsz])
             self.fixed_hw = (int(imgsz[0]), int(imgsz[1]))
-        if self.kpt_shape[:1] != (17,):
-            raise RangebenchError(f"{model_path}: not a COCO-17 keypoint pose model (kpt_shape {list(self.kpt_shape)})")
+        if self.kpt_shape[:1] != (17,):  # named by the user's file, not the cache's copy or export
+            raise RangebenchError(f"{weights_path}: not a COCO-17 keypoint pose model (kpt_shape "
+                                  f"{list(self.kpt_shape)})")
 
     @property
     def name(self) -> str:
@@ -451,7 +465,7 @@ def load_detector(cfg: DetectorConfig | None = None, *, exported: Path | None = 
     except RangebenchError:
         raise
     except Exception as e:
-        raise RangebenchError(f"{path}: could not load as an ultralytics pose model ({_one_line(e)})") from None
+        raise RangebenchError(f"{weights}: could not load as an ultralytics pose model ({_one_line(e)})") from None
     if model_format(path) == "torch":
         # ultralytics sets OMP_NUM_THREADS=1 on import unless the user set it, so whether
         # torch (imported before or after it) runs on 1 or all cores would depend on
@@ -459,7 +473,7 @@ def load_detector(cfg: DetectorConfig | None = None, *, exported: Path | None = 
         torch.set_num_threads(int(cfg.threads or os.environ.get("OMP_NUM_THREADS") or 1))
     task = getattr(backend, "task", None) or (getattr(backend, "metadata", None) or {}).get("task")
     if task not in (None, "pose"):
-        raise RangebenchError(f"{path}: a {task} model, not a pose model")
+        raise RangebenchError(f"{weights}: a {task} model, not a pose model")
     det = PoseDetector(cfg, path, weights, backend)
     if det.format == "openvino":
         # an INT8 graph takes the same hint as "auto": its int8 layers stay int8, the rest may run bf16

@@ -64,9 +64,47 @@ def _needs(path: Path) -> list[str]:
     ours = {f"{o.__module__}.{o.__qualname__}" for o in allowed_globals()} | {"builtins.getattr"}
     try:
         named = torch.serialization.get_unsafe_globals_in_checkpoint(str(path))
-    except Exception:  # not a zip checkpoint: the load below says what is wrong
-        return []
+    except Exception:  # not a zip checkpoint: perhaps a raw pickle (torch.save's legacy format or pickle.dump)
+        named = pickle_globals(path)
     return sorted(g for g in named if g not in ours)
+
+
+def _scan_pickle(data: bytes, out: set[str]) -> int | None:
+    """Add the globals of the pickle at the start of ``data`` to ``out``; its length, or
+    None when it is damaged or no pickle."""
+    import pickletools
+
+    strings: list[str] = []
+    try:
+        for op, arg, pos in pickletools.genops(data):
+            if op.name == "GLOBAL" and isinstance(arg, str):
+                out.add(arg.replace(" ", "."))
+            elif op.name == "STACK_GLOBAL" and len(strings) >= 2:
+                out.add(f"{strings[-2]}.{strings[-1]}")
+            elif isinstance(arg, str) and ("UNICODE" in op.name or op.name.endswith("STRING")):
+                strings.append(arg)
+            if op.name == "STOP":
+                return pos + 1
+    except Exception:  # damaged or not a pickle: what was read so far
+        return None
+    return None
+
+
+def pickle_globals(path: Path, limit_bytes: int = 1 << 28) -> set[str]:
+    """``module.name`` of every global a raw pickle would import, read from its opcodes
+    (``pickletools.genops`` runs nothing); empty for anything that is no pickle."""
+    try:
+        data = Path(path).read_bytes()[:limit_bytes]
+    except OSError:
+        return set()
+    out: set[str] = set()
+    offset = 0
+    for _ in range(8):  # torch's legacy format is a few pickles one after the other
+        end = _scan_pickle(data[offset:], out)
+        if end is None:
+            break
+        offset += end
+    return out
 
 
 def check_no_code(path: Path, what: str = "model", shown_as: Path | None = None) -> None:
@@ -83,11 +121,13 @@ def check_no_code(path: Path, what: str = "model", shown_as: Path | None = None)
 
 def _check(path: Path, what: str) -> None:
     import pickle
+    import warnings
 
     import torch
 
     try:
-        with torch.serialization.safe_globals(list(allowed_globals())):
+        with torch.serialization.safe_globals(list(allowed_globals())), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch's note on pickle protocols: the line below says what matters
             torch.load(str(path), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
         needs = _needs(path)

@@ -30,7 +30,8 @@ def scene_ground_crops(scene: str, side_px: int, n: int, rng: np.random.Generato
     footage (its lower half, where the ground is near and detailed)."""
     from rangebench.errors import RangebenchError
     from rangebench.scenes import load_scene_config, open_scene
-    from rangebench.scenes.footage import ProceduralFootage, footage_root, is_rendered
+    from rangebench.scenes.catalog import is_rendered
+    from rangebench.scenes.footage import ProceduralFootage, footage_root
 
     try:
         fs = open_scene(scene, render=False, progress=False)

@@ -70,7 +70,8 @@ def finish_run(folder: Path, cfg: PlaceConfig, scene, protocol: str, frame_to_sc
         log.warning("rerun recording skipped: rangebench.viz.placement is not available")
     timings["finalize_s"] = round(time.perf_counter() - t0, 3)
     n = len(frame_to_scene)
-    manifest = {"protocol": protocol, "scene": scene.name, "scene_folder": str(scene.folder), "seed": cfg.seed,
+    manifest = {"format_version": rf.MANIFEST_FORMAT,
+                "protocol": protocol, "scene": scene.name, "scene_folder": str(scene.folder), "seed": cfg.seed,
                 "config_fingerprint": cfg.fingerprint(), "git_revision": runio.git_revision(),
                 "versions": runio.versions(), "size": [cam.width_px, cam.height_px], "fps": scene.fps,
                 "n_frames": n, "sequence_length": cfg.sequence_length or scene.sequence_length,

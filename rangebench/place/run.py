@@ -65,7 +65,19 @@ def _resolve_folder(cfg: PlaceConfig, scene_name: str, out_dir) -> Path:
     return Path(out_dir) if out_dir else runio.runs_root() / cfg.default_run_name(scene_name)
 
 
+def _check_folder_path(folder: Path) -> None:
+    """One line when the run folder (or a folder above it) is an existing file."""
+    p = folder
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if p.exists() and not p.is_dir():
+        what = "is" if p == folder else f"cannot be made: {p} is"
+        raise RangebenchError(f"{folder}: {what} an existing file, not a folder; choose another --out or move "
+                              f"the file")
+
+
 def _check_resumable(folder: Path, cfg: PlaceConfig) -> None:
+    _check_folder_path(folder)
     state = folder / SEGMENTS / "run.json"
     if state.exists():
         prev = runio.read_json_doc(state, "resume state of an unfinished run")

@@ -18,6 +18,7 @@ from rangebench.runfolder.names import (
                                         EVAL_MANIFEST,
                                         GROUND_TRUTH,
                                         MANIFEST,
+                                        MANIFEST_FORMAT,
                                         METRICS_CSV,
                                         METRICS_JSON,
                                         PLACEMENTS,
@@ -53,7 +54,8 @@ from rangebench.runfolder.write import (
 )
 
 __all__ = [
-    "CAMERA", "CONFIG", "DETECTIONS", "EVAL_MANIFEST", "GROUND_TRUTH", "MANIFEST", "METRICS_CSV", "METRICS_CSV_COLUMNS",
+    "CAMERA", "CONFIG", "DETECTIONS", "EVAL_MANIFEST", "GROUND_TRUTH", "MANIFEST", "MANIFEST_FORMAT",
+    "METRICS_CSV", "METRICS_CSV_COLUMNS",
     "METRICS_JSON", "PLACEMENTS", "POSES", "REPLAY", "SEGMENTS", "TRACKS", "Clip", "GroundTruthSet", "RunFolder",
     "check_videos",
     "from_coco_results", "is_visible", "load_run", "metrics_csv", "read_camera", "read_detections", "read_geo_ref",

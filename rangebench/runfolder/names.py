@@ -2,6 +2,7 @@
 
 CONFIG = "config.yaml"
 MANIFEST = "manifest.json"
+MANIFEST_FORMAT = 1  # manifest.json's format_version (absent in runs written before it: 1)
 CAMERA = "camera.json"
 POSES = "poses.npz"
 PLACEMENTS = "placements.json"

@@ -13,7 +13,7 @@ from rangebench.camera import GeoReference
 from rangebench.errors import RangebenchError, file_error
 from rangebench.runfolder.formats import from_coco_results
 from rangebench.runfolder.groundtruth import GroundTruthSet
-from rangebench.runfolder.names import CAMERA, GROUND_TRUTH, MANIFEST, METRICS_JSON, PLACEMENTS, POSES
+from rangebench.runfolder.names import CAMERA, GROUND_TRUTH, MANIFEST, MANIFEST_FORMAT, METRICS_JSON, PLACEMENTS, POSES
 from rangebench.types import CameraModel, CameraPose, PoseDetections
 
 
@@ -76,6 +76,36 @@ def _load_gt(path: Path) -> GroundTruthSet:
     return GroundTruthSet(doc["images"], doc["annotations"])
 
 
+def check_manifest_format(path: Path, man: dict) -> None:
+    """One line when a manifest comes from a newer rangebench (or its version is no number)."""
+    v = man.get("format_version", 1)
+    if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+        raise file_error(path, f"format_version: expected a whole number >= 1, got {v!r}")
+    if v > MANIFEST_FORMAT:
+        raise file_error(path, f"format_version {v} is newer than this rangebench reads (format_version "
+                               f"{MANIFEST_FORMAT}): update rangebench to read this run")
+
+
+def manifest_sequences(path: Path, man: dict) -> list[tuple[int, int, int]]:
+    """``(index, frame_start, frame_stop)`` of a manifest's ``sequences``, checked: a
+    list of objects with whole-number fields, 0 <= frame_start < frame_stop."""
+    seqs = man.get("sequences", [])
+    if not isinstance(seqs, list):
+        raise file_error(path, f"sequences: expected a list of {{index, frame_start, frame_stop}}, got "
+                               f"{'an object' if isinstance(seqs, dict) else type(seqs).__name__}")
+    out = []
+    for k, s in enumerate(seqs):
+        vals = [s.get(f) if isinstance(s, dict) else None for f in ("index", "frame_start", "frame_stop")]
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
+            raise file_error(path, f"sequences[{k}]: expected {{index, frame_start, frame_stop}} as whole numbers, "
+                                   f"got {s!r}"[:300])
+        if not 0 <= vals[1] < vals[2]:
+            raise file_error(path, f"sequences[{k}]: expected 0 <= frame_start < frame_stop, got "
+                                   f"{vals[1]}-{vals[2]}")
+        out.append(tuple(vals))
+    return out
+
+
 def load_run(path: str | Path) -> RunFolder:
     """Load a run folder written by ``rangebench place`` (or a test) for ``eval``."""
     from rangebench.runfolder.commit import recover
@@ -86,6 +116,7 @@ def load_run(path: str | Path) -> RunFolder:
         raise file_error(path, "run folder not found")
     recover(path, discard=False)  # an eval killed while committing its outputs: finish that
     man = read_json(path / MANIFEST, "run manifest", dict)
+    check_manifest_format(path / MANIFEST, man)
     protocol = man.get("protocol", "park")
     known = protocols.names()
     if protocol not in known:
@@ -106,7 +137,7 @@ def load_run(path: str | Path) -> RunFolder:
         raise file_error(clips[0].path, f"video is {first['width_px']}x{first['height_px']} but camera.json says "
                                         f"{cam.width_px}x{cam.height_px}")
     n = sum(c.n_frames for c in clips)
-    seqs = [(int(s["index"]), int(s["frame_start"]), int(s["frame_stop"])) for s in man.get("sequences", [])]
+    seqs = manifest_sequences(path / MANIFEST, man)
     if not seqs:
         L = int(man.get("sequence_length", 120))
         seqs = [(i, a, min(a + L, n)) for i, a in enumerate(range(0, n, L))]
