@@ -116,6 +116,10 @@ SRT_OK = ("1\n00:00:00,000 --> 00:00:00,033\nFrameCnt: 1 [latitude: 47.0] [longi
           "2\n00:00:00,033 --> 00:00:00,066\nFrameCnt: 2 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n")
 
 
+SRT_NO_HEIGHT = ("1\n2017.08.05 14:11:51,393,525\n[latitude : -20.2533] [longtitude : 149.0251] [iso : 100]\n\n"
+                 "2\n2017.08.05 14:11:52,393,525\n[latitude : -20.2534] [longtitude : 149.0251] [iso : 100]\n")
+
+
 def _write(path: Path, data) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(data) if isinstance(data, bytes) else path.write_text(data)
@@ -173,6 +177,13 @@ CASES = [
                                                          _write(d / "a.SRT", SRT_OK.replace("FrameCnt: 1", "FrameCnt: 1e999")
                                                                 .replace("FrameCnt: 2", "FrameCnt: 2e999"))],
          r"a\.SRT: no usable subtitles: all 2 had impossible values \(first: subtitle 1\.framecnt = inf at t=0\.000 s\)"),
+    Case("srt-no-height-anywhere", lambda d, r: ["telemetry", "info", _write(d / "m2.SRT", SRT_NO_HEIGHT)],
+         r"m2\.SRT: subtitle 1: no height \(expected 'rel_alt: \.\.', 'altitude: \.\.', 'BAROMETER: \.\.', "
+         r"'Hb: \.\.' or 'H \.\.m'; no subtitle of the file has one\): give the height flown as altitude_m "
+         r"\(--altitude-m\)"),
+    Case("srt-altitude-m-nan", lambda d, r: ["telemetry", "info", _write(d / "m2.SRT", SRT_NO_HEIGHT),
+                                             "--altitude-m", "nan"],
+         r"--altitude-m: expected the height flown above the ground in \(0, 50000\] m, got nan"),
     Case("srt-not-utf8", lambda d, r: ["telemetry", "info", _write(d / "a.SRT", b"\xff\xfe\x00\x01-->")],
          r"a\.SRT: not a text subtitle file"),
     # --- scene configs
