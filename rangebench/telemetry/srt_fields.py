@@ -30,6 +30,10 @@ _NO_FIX_WORDS = {"n/a", "na", "none", "null", "-", "--"}
 _SPECIAL = {"nan": math.nan, "inf": math.inf, "+inf": math.inf, "-inf": -math.inf, "infinity": math.inf,
             "-infinity": -math.inf}
 MAX_T_S = 1e7  # ~115 days: no subtitle of a flight starts later
+# keys whose values the reader uses (the others, iso, shutter, ct, ..., stay as written)
+USED_KEYS = frozenset({"latitude", "lat", "longitude", "longtitude", "lon", "lng", "rel_alt", "abs_alt", "altitude",
+                       "h", "hb", "hs", "barometer", "gb_pitch", "gb_roll", "gb_yaw", "drone_pitch", "drone_roll",
+                       "drone_yaw", "framecnt", "srtcnt", "focal_len"})
 
 
 @dataclass
@@ -40,7 +44,7 @@ class Record:
     t_s: float | None = None  # from the time line
     time_damaged: str | None = None  # a time line no flight could have (named in bad_values)
     date_time: datetime | None = None
-    keys: dict = field(default_factory=dict)  # lower-case key -> value (float | NO_FIX | DAMAGED)
+    keys: dict = field(default_factory=dict)  # lower-case key -> value (float | NO_FIX | DAMAGED; USED_KEYS only)
     tuples: dict = field(default_factory=dict)  # "gps" / "home" / "g.pry" / "f.pry" -> [value, ...]
     tuple_units: dict = field(default_factory=dict)  # same keys -> [unit or '', ...]
     cut: bool = False  # the file ends inside this subtitle
@@ -106,7 +110,9 @@ def read_block(block: str, index: int) -> Record:
         rec.tuple_units.setdefault(name.lower(), [p[1] for p in parts])
     body = _TUPLE.sub(" ", body)
     for k, v in _KV.findall(body):
-        rec.keys.setdefault(k.lower(), value(v))
+        k = k.lower()
+        if k in USED_KEYS and k not in rec.keys:
+            rec.keys[k] = value(v)
     if "h" not in rec.keys and (hm := _H_SPACED.search(body)) is not None:
         rec.keys["h"] = value(hm.group(1))
     return rec
