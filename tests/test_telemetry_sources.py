@@ -132,5 +132,8 @@ def test_replay_keeps_its_height_through_a_no_return(tmp_path):
     assert given["user_given"] == {"altitude_m": 50.0} and "user-given" in given["height"]["rule"]
     saved = json.loads((run / "replay.json").read_text())
     assert saved["user_given"] == {"altitude_m": 50.0}
+    asked = replay(run, ReplayConfig(telemetry=str(p), speed=50, show_table=False, height_source="rangefinder"))
+    assert [f["altitude_m"] for f in asked["per_frame"]] == alts  # nothing in range: the barometer, said so
+    assert asked["height"]["rule"].endswith("(no reading in range came: the barometric height was used)")
     ref = camera.GeoReference(47.0, 8.0)
     assert camera.pose_from_telemetry(samples[0], ref).position_m[2] == 30.0

@@ -394,6 +394,8 @@ def _height(feed: LiveFeed, cfg: ReplayConfig) -> dict:
     """Where the replay's heights came from: the stream's rule and rangefinder counts, or
     the user-given height."""
     out = feed.streams.summary()
+    if cfg.height_source == "rangefinder" and not out["rangefinder"]["in_range"]:
+        out["rule"] += " (no reading in range came: the barometric height was used)"
     if cfg.altitude_m is not None:
         out["rule"] = f"{cfg.altitude_m:g} m user-given (--altitude-m); the stream's heights are not used"
     return out
