@@ -303,3 +303,32 @@ def test_gps_order_is_decided_per_style_in_a_mixed_file():
     assert [(s.lat_deg, s.lon_deg) for s in log.samples] == [(-20.2533, 149.0251), (-20.2534, 149.0252)]
     assert log.srt["gps_order"] == ("longitude first: GPS of subtitle 1 starts with 149.025; latitude first: GPS "
                                     "of subtitle 2 ends with 149.025")
+
+
+def test_place_on_a_user_scene_records_the_user_given_telemetry(tmp_path):
+    """A run placed on footage whose SRT has no height: its manifest says the 12 m and the
+    -30 deg pitch were user-given, and its camera poses fly at 12 m."""
+    import cv2
+
+    from rangebench.place import PlaceConfig
+    from rangebench.place.run import run_place
+    from rangebench.video import VideoWriter
+
+    with VideoWriter(tmp_path / "clip.mp4", 30, 320, 180) as w:
+        for _ in range(6):
+            w.write(np.full((180, 320, 3), 120, np.uint8))
+    cv2.imwrite(str(tmp_path / "mask.png"), np.ones((180, 320), np.uint8))
+    (tmp_path / "m2.SRT").write_text(_srt([f"[latitude : 46.2000{k}] [longtitude : 6.1400{k}] [iso : 100]"
+                                           for k in range(8)]))
+    (tmp_path / "mine.yaml").write_text(
+        "name: mine\nkind: user\ncamera: {dfov_deg: 82.0}\nsequence_length: 6\nallowed_classes: [paved]\nuser:\n"
+        "  clip: clip.mp4\n  telemetry: {file: m2.SRT, altitude_m: 12, pitch_deg: -30}\n"
+        "  ground: {mask_image: mask.png, classes: {0: other, 1: paved}}\n")
+    run_place(PlaceConfig(scene=str(tmp_path / "mine.yaml"), characters=2, cutouts=0, body="mannequin"),
+              tmp_path / "run", show_progress=False)
+    man = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert man["format_version"] == 1
+    assert man["telemetry"]["user_given"] == {"altitude_m": 12.0, "pitch_deg": -30.0}
+    assert man["telemetry"]["height"]["kind"] == "user-given" and man["telemetry"]["file"].endswith("m2.SRT")
+    poses = np.load(tmp_path / "run" / "poses.npz")
+    assert np.allclose(poses["position_m"][:, 2], 12.0)
