@@ -4,7 +4,9 @@ A MAVLink mutation decodes a packet of a real log, sets some of its fields to va
 vehicle sends (inf, NaN, the limits of the field's integer type, 1e38) and packs it
 again through pymavlink (``mavlink.py``), so its checksum is valid and only the values
 are hostile. An SRT mutation replaces numbers of a valid DJI subtitle file with such
-values or damages its structure. All mutations are driven by a seeded
+values or damages its structure; ``dialect_srt`` writes subtitles mixed from every DJI
+dialect (``SRT_DIALECTS``) with hostile values (N/A, 1e999, garbage), lost brackets and
+time lines, CRLF, a BOM and a cut end. All mutations are driven by a seeded
 ``numpy.random.Generator``: a case number reproduces its input.
 """
 

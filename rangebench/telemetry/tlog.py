@@ -35,7 +35,15 @@ from rangebench import camera
 from rangebench.errors import file_error
 from rangebench.runio import atomic_path
 from rangebench.telemetry import mavlink as mv
-from rangebench.telemetry.log import GAP_S, TelemetryLog, describe_discontinuity, jumps, monotone_times, rates
+from rangebench.telemetry.log import (
+    BAD_EXAMPLES,
+    GAP_S,
+    TelemetryLog,
+    describe_discontinuity,
+    jumps,
+    monotone_times,
+    rates,
+)
 from rangebench.telemetry.streams import StreamSet, height_rule
 from rangebench.types import TelemetrySample
 
@@ -209,8 +217,10 @@ def _warn(name: str, streams: StreamSet, events: list[dict]) -> None:
                     streams.bad.describe_first())
     if not len(streams.att) and not len(streams.gim):
         log.warning("%s: no ATTITUDE and no gimbal attitude: assuming a level vehicle", name)
-    for e in events:
+    for e in events[:BAD_EXAMPLES]:
         log.warning("%s: %s", name, describe_discontinuity(e))
+    if len(events) > BAD_EXAMPLES:
+        log.warning("%s: %d more records out of time order not used", name, len(events) - BAD_EXAMPLES)
 
 
 def _height_record(streams: StreamSet, samples: list[TelemetrySample]) -> dict:
