@@ -11,6 +11,8 @@ allowed_classes: [paved, grass]
 user:
   clip: ../footage/example_user/DJI_0001.MP4
   telemetry: ../footage/example_user/DJI_0001.SRT   # or flight.tlog
+  # a file without height or gimbal pitch: give what you flew (stated as user-given)
+  # telemetry: {file: ../footage/example_user/DJI_0001.SRT, altitude_m: 50, pitch_deg: -30}
   time_offset_s: 0.0        # telemetry time of video frame 0
   mount_pitch_deg: -90      # only used when the log has no gimbal attitude
   ground:
