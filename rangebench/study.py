@@ -117,7 +117,8 @@ def estimate(rows: list[dict], opts: StudyOptions) -> dict:
 
     return {"d50_m": s["d50_m"], "d50_ci_m": ci, "d90_m": s["d90_m"], "d90_ci_m": s["d90_ci_m"],
             "d50_half_width_m": half, "d50_note": s["d50_note"], "d50_bracket_m": s["d50_bracket_m"],
-            "n_characters_pooled": s["fit"]["n_characters"], "text": f"{range_text(s, 'd50')}; {range_text(s, 'd90')}"}
+            "n_characters_pooled": s["fit"]["n_characters"],
+            "text": f"{range_text(s, 'd50', short=True)}; {range_text(s, 'd90', short=True)}"}
 
 
 def next_window(est: dict, rows: list[dict], series: str) -> list[float] | None:

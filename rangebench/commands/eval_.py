@@ -143,12 +143,13 @@ def closing_lines(r: dict) -> list[str]:
     """The three lines a user wants first: per series the fitted D50 with its interval
     (or why it is not placed), the visible keypoints in the D50's bin, and where the
     figure and the recording are."""
-    from rangebench.evaluate.metrics import range_text
+    from rangebench.evaluate.metrics import bracket_text, range_text
 
     drops, kpts = [], []
     for s, v in r["summary"]["series"].items():
         rng = v.get("d50_m")
-        drops.append(f"{s} {range_text(v, 'd50')}" if rng is not None else f"{s} not placed ({_bracket(v)})")
+        drops.append(f"{s} {range_text(v, 'd50')}" if rng is not None
+                     else f"{s} not placed ({bracket_text(v.get('d50_bracket_m'))})")
         e = _bin_at(r["bins"], s, rng) if rng is not None else None
         if e is None:
             kpts.append(f"{s} —")
@@ -163,16 +164,6 @@ def closing_lines(r: dict) -> list[str]:
     return ["detection rate falls below 0.5: " + "; ".join(drops),
             "keypoints with conf > 0.5 there: " + "; ".join(kpts),
             "; ".join(files)]
-
-
-def _bracket(v: dict) -> str:
-    """``"between 57 and 183 m"``, ``"beyond 80 m"``, ``"before 30 m"`` from a D50 bracket."""
-    lo, hi = v.get("d50_bracket_m") or [None, None]
-    if lo is not None and hi is not None:
-        return f"between {lo:.0f} and {hi:.0f} m"
-    if lo is not None:
-        return f"beyond {lo:.0f} m"
-    return f"before {hi:.0f} m" if hi is not None else "no characters"
 
 
 def tiling_config(tiling: str, goal: str, max_range_m: float | None):

@@ -472,11 +472,25 @@ def _legacy_crossing(bins: list[dict], weights: np.ndarray, threshold: float) ->
                                            "longer computed: use d50_m and d50_ci_m"}
 
 
-def range_text(v: dict, name: str = "d50") -> str:
+def range_text(v: dict, name: str = "d50", short: bool = False) -> str:
     """``"D50 55 m [46, 61] (8 characters)"``, or the note when the data cannot place it:
-    ``"D50 not placed: 2 characters cannot place it: ..."``."""
+    ``"D50 not placed: 2 characters cannot place it: ..."`` (``short``: ``"D50 not placed
+    (between 57 and 183 m)"``)."""
     r, ci = v.get(f"{name}_m"), v.get(f"{name}_ci_m") or [None, None]
     n = (v.get("fit") or {}).get("n_characters", v.get("n_characters"))
+    if r is None and short:
+        return f"{name.upper()} not placed ({bracket_text(v.get(f'{name}_bracket_m'))})"
     if r is None:
         return f"{name.upper()} not placed: {v.get(f'{name}_note') or 'no fit'}"
     return f"{name.upper()} {r:.0f} m [{ci[0]:.0f}, {ci[1]:.0f}] ({n} characters)"
+
+
+def bracket_text(br) -> str:
+    """``"between 57 and 183 m"``, ``"beyond 80 m"``, ``"before 30 m"`` from a bracket [lo, hi]."""
+    lo, hi = br or [None, None]
+    if lo is not None and hi is not None:
+        return f"between {lo:.0f} and {hi:.0f} m"
+    if lo is not None:
+        return f"beyond {lo:.0f} m"
+    return f"before {hi:.0f} m" if hi is not None else "no characters"
+
