@@ -11,9 +11,20 @@ import numpy as np
 
 from rangebench.errors import file_error
 
+# libx264's frame threads, fixed: its automatic count (1.5x the CPUs the process can see)
+# changes the bitstream, so the same frames gave other clip.mp4 / composite.mp4 bytes on
+# a machine with another number of cores or under taskset. x264 is deterministic for a
+# given thread count whatever the cores it runs on. Part of the footage cache key
+# (``ENCODER_ID``): footage encoded otherwise is not reused.
+X264_THREADS = 4
+ENCODER_ID = f"libx264-threads{X264_THREADS}"
+
 
 class VideoWriter:
     """Write RGB frames (H, W, 3) uint8 to an H.264 mp4.
+
+    The same frames give the same bytes on any machine with the same PyAV/libx264:
+    ``threads`` (default ``X264_THREADS``) is fixed, never libx264's automatic count.
 
     Writes to ``<path>.partial`` and renames on ``close()`` so that a killed run never
     leaves a half-written file under the final name. Use as a context manager; on an
@@ -22,7 +33,7 @@ class VideoWriter:
 
     def __init__(self, path: str | Path, fps: float, width_px: int, height_px: int, *,
                  crf: int = 23, preset: str = "veryfast", bitrate_bps: int | None = None,
-                 gop: int | None = None):
+                 gop: int | None = None, threads: int = X264_THREADS):
         import av
 
         self.path = Path(path)
@@ -42,7 +53,9 @@ class VideoWriter:
         if gop:
             opts["g"] = str(gop)
         self._stream.options = opts
-        self._stream.codec_context.thread_count = 0
+        if int(threads) < 1:
+            raise ValueError(f"threads must be >= 1 (0, libx264's automatic count, depends on the machine), got {threads}")
+        self._stream.codec_context.thread_count = int(threads)
         self.n_frames = 0
         self._closed = False
 

@@ -17,12 +17,15 @@ from rangebench.scenes.user import UserFootage
 log = logging.getLogger(__name__)
 
 def cache_key(cfg: SceneConfig, size: tuple[int, int] | None, frames: int | None) -> str:
+    """The footage folder's name: the config, size, frame count, renderer version and the
+    encoder settings (``video.ENCODER_ID``: clip.mp4's bytes depend on them)."""
     from rangebench.scenes.procedural import RENDERER_VERSION
+    from rangebench.video import ENCODER_ID
 
     cam = cfg.camera.model()
     w, h = size or (cam.width_px, cam.height_px)
     n = int(frames or cfg.n_frames or cfg.sequence_length)
-    return cfg.digest(size=[w, h], frames=n, renderer=RENDERER_VERSION)
+    return cfg.digest(size=[w, h], frames=n, renderer=RENDERER_VERSION, encoder=ENCODER_ID)
 
 
 def scene_folder(cfg: SceneConfig, size=None, frames=None, root: Path | None = None) -> Path:

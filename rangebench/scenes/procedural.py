@@ -25,6 +25,7 @@ from rangebench.runfolder import write_camera, write_poses
 from rangebench.runio import atomic_path, write_json_atomic
 from rangebench.scenes import world as W
 from rangebench.types import CameraModel, CameraPose, TelemetrySample
+from rangebench.video import ENCODER_ID
 
 log = logging.getLogger(__name__)
 
@@ -701,7 +702,7 @@ def _scene_meta(job: _RenderJob, acc: dict, loop_s: float, loop_cpu_s: float, to
              "motion_blur_px_max": float(np.max(blur_lengths)), "shutter_fraction": pc.sensor.shutter_fraction,
              "vignette_strength": sensor.vignette_strength, "shadow_factor": W.SHADOW_FACTOR,
              "haze_m": HAZE_M, "sky_horizon_rgb": SKY_HORIZON.tolist(), "light_intensity": light.intensity,
-             "light_ambient": light.ambient, "bitrate_bps": int(job.bitrate),
+             "light_ambient": light.ambient, "bitrate_bps": int(job.bitrate), "encoder": ENCODER_ID,
              # pyrender shades in linear light and writes sRGB: object vertex colours were
              # linearised ((c / 255) ** 2.2, see world.srgb_to_linear_u8) for this light.
              "vertex_colors_linear": True}
