@@ -21,7 +21,7 @@ import numpy as np
 from rangebench import progress, protocols, runio
 from rangebench import runfolder as rf
 from rangebench.binning import parse_bins
-from rangebench.errors import RangebenchError, field_error
+from rangebench.errors import RangebenchError, field_error, file_error
 from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import IOU_MATCH
 from rangebench.evaluate.metrics import FrameMatch, annotation_series, bin_table, elevation_split, match_frames
@@ -61,10 +61,16 @@ class EvalOptions:
     reuse_detections: bool = True
     progress: bool = True
     workers: object = None  # rangebench.schedule.Workers: sweep frame ranges in parallel (None: serially)
+    # a COCO results file (an earlier eval's detections.json of this run, e.g. a frozen
+    # golden one) evaluated instead of a sweep: no detector runs; metrics.json and
+    # eval_manifest.json name it and its sha256 under detections_source
+    detections_file: Path | None = None
 
     def __post_init__(self):
         if int(self.stride) < 1:
             raise field_error("stride", f"expected an integer >= 1, got {self.stride}")
+        if self.detections_file is not None and not Path(self.detections_file).is_file():
+            raise file_error(self.detections_file, "detections file not found")
         if self.protocol is not None:
             protocols.get(self.protocol)  # one clear error naming the known protocols
 
@@ -112,7 +118,7 @@ def detections_from_coco(results: list[dict], frames) -> dict[int, PoseDetection
 def detector_key(det_cfg, tile_cfg, stride: int, run: RunFolder, tiling=None) -> dict:
     """What the detections depend on; a cached ``detections.json`` is reused only when
     all of it is equal (the weights by content hash; ``tiling`` only when adaptive, so
-    that uniform keys stay as they were)."""
+    that runs evaluated before adaptive tiling existed keep their cached detections)."""
     from rangebench.detect.backend import resolve_model
 
     weights = resolve_model(det_cfg.model)
@@ -152,6 +158,27 @@ def _cached_detections(run: RunFolder, key: dict, frames) -> dict[int, PoseDetec
     except (RangebenchError, KeyError, TypeError, ValueError) as e:
         log.warning("ignoring the detections cache: %s", e)
         return None
+
+
+def _file_detections(path: Path, run: RunFolder, frames: list[int]) -> dict[int, PoseDetections]:
+    """The detections of a COCO results file for the evaluated ``frames`` (every one gets
+    an entry); a frame id outside the run is one error naming the file."""
+    dets = rf.read_detections(Path(path))
+    outside = sorted(f for f in dets if not 0 <= f < run.n_frames)
+    if outside:
+        raise file_error(path, f"holds detections of frame {outside[0]}, but the run has {run.n_frames} frames")
+    keep = set(frames)
+    out = {f: d for f, d in dets.items() if f in keep}
+    for f in frames:
+        out.setdefault(int(f), PoseDetections.empty())
+    return out
+
+
+def file_source(path: Path, run: RunFolder, stride: int) -> dict:
+    """The cache key and ``detections_source`` of detections read from a file: the file and
+    its content hash, so a later eval with a detector never takes them for its own sweep."""
+    return {"detections_file": str(path), "sha256": runio.file_sha256(path), "stride": int(stride),
+            "n_frames": run.n_frames}
 
 
 def _tiler(run: RunFolder, det_cfg, tile_cfg, tiling):
@@ -348,18 +375,12 @@ def run_eval(opts: EvalOptions) -> dict:
     protocol.check_run(run)
     frames = list(range(0, run.n_frames, int(opts.stride)))
     clock.lap("load_s")
-    key = detector_key(det_cfg, tile_cfg, int(opts.stride), run, opts.tiling)
-    tiler = _tiler(run, det_cfg, tile_cfg, opts.tiling)
-    dets = _cached_detections(run, key, frames) if opts.reuse_detections else None
-    cached = dets is not None
-    scale = None  # per-unit timings of a sharded sweep, for the manifest
-    if not cached:
-        dets, scale = _sweep_frames(run, opts, det_cfg, tile_cfg, frames, key, tiler)
-        clock.lap("sweep_s")
+    key, dets, source, scale, tiler = _detections(run, opts, det_cfg, tile_cfg, frames, clock)
+    cached = source["kind"] != "sweep"
     tracked = protocol.track(run, dets, int(opts.stride), cached)
     clock.lap("track_s")
     out = new_staging(run.path)  # every output is written here first, then committed together
-    results, tracked.dets, tracker = _store(run, out, tracked, key, frames, cached)
+    results, tracked.dets, tracker = _store(run, out, tracked, key, frames, source)
     clock.lap("detections_io_s")
     scored = protocol.rows(run, tracked, frames, opts.iou_min)
     scored.tracks_doc = {"tracker": tracker, **scored.tracks_doc}
@@ -373,10 +394,12 @@ def run_eval(opts: EvalOptions) -> dict:
     clock.lap("bins_s")
     result = _result(run, protocol.name, opts, det_cfg, tile_cfg, key, frames, results, scored, cached, tracker,
                      intent_note, edges, table, summary)
+    result["detections_source"] = source
+    if source["kind"] == "file":
+        result.update(_file_provenance(source))
     result["by_view_elevation"] = by_elevation
     result["intent_classifier"] = intent_classifier
-    if tiler is not None:  # uniform runs keep today's metrics.json exactly
-        result["tiling"] = _tiling_summary(tiler, frames)
+    result["tiling"] = {"mode": "given detections"} if source["kind"] == "file" else _tiling_summary(tiler, frames)
     result["unmatched"] = unmatched
     _write_outputs(run, out, opts, result, scored, tracked.dets, frames, table, summary, det_cfg, tile_cfg, clock,
                    tiler)
@@ -386,6 +409,31 @@ def run_eval(opts: EvalOptions) -> dict:
 
     clear_units(run.path)  # the sweep's unit files, kept until the committed detections.json holds them
     return result
+
+
+def _detections(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], clock):
+    """(cache key, detections, source, per-unit timings or None, adaptive tiler or None):
+    from ``opts.detections_file``, the run's cache (same key) or a sweep. ``source``:
+    ``{"kind": "sweep" | "cache"}`` or ``{"kind": "file", "file", "sha256"}``."""
+    if opts.detections_file is not None:
+        key = file_source(Path(opts.detections_file), run, int(opts.stride))
+        source = {"kind": "file", "file": key["detections_file"], "sha256": key["sha256"]}
+        return key, _file_detections(Path(opts.detections_file), run, frames), source, None, None
+    key = detector_key(det_cfg, tile_cfg, int(opts.stride), run, opts.tiling)
+    tiler = _tiler(run, det_cfg, tile_cfg, opts.tiling)
+    dets = _cached_detections(run, key, frames) if opts.reuse_detections else None
+    if dets is not None:
+        return key, dets, {"kind": "cache"}, None, tiler
+    dets, scale = _sweep_frames(run, opts, det_cfg, tile_cfg, frames, key, tiler)
+    clock.lap("sweep_s")
+    return key, dets, {"kind": "sweep"}, scale, tiler
+
+
+def _file_provenance(source: dict) -> dict:
+    """What metrics.json says ran when no detector ran: the detections' file."""
+    name = Path(source["file"]).name
+    return {"model": f"{name} (given detections)", "backend": "given", "precision": "given",
+            "precision_note": f"no detector ran: detections read from {name} (sha256 {source['sha256'][:16]})"}
 
 
 def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], key: dict, tiler=None):
@@ -426,18 +474,22 @@ class _Clock:
         return {k: round(v, 3) for k, v in {**self.laps, "total_s": time.perf_counter() - self.t0}.items()}
 
 
-def _store(run: RunFolder, out: Path, tracked: Tracked, key: dict, frames: list[int], cached: bool):
-    """COCO rows of the tracked detections; fresh ones are stored and read back, so that
-    metrics come from the stored (rounded) values and a re-bin from the cache gives
-    exactly the numbers of this run. Returns (rows, detections, tracker)."""
+def _store(run: RunFolder, out: Path, tracked: Tracked, key: dict, frames: list[int], source: dict):
+    """COCO rows of the tracked detections; fresh ones (and given ones, whose track ids
+    a protocol may have redone) are stored and read back, so that metrics come from the
+    stored (rounded) values and a re-bin from the cache gives exactly the numbers of this
+    run. Returns (rows, detections, tracker)."""
     tracker = tracked.tracker
-    if cached and tracker is None:
+    if source["kind"] == "cache" and tracker is None:
         tracker = read_json(run.path / EVAL_MANIFEST, "eval manifest").get("tracker", "cached")
     results = detections_to_coco(tracked.dets)
-    if cached:
+    if source["kind"] == "cache":
         progress.message(f"reusing {run.path / DETECTIONS} (same model, backend, tiles and stride)")
         shutil.copyfile(run.path / DETECTIONS, out / DETECTIONS)
         return results, tracked.dets, tracker
+    if source["kind"] == "file":
+        progress.message(f"evaluating the detections of {source['file']} (no detector runs)")
+        tracker = tracker or "from the detections file"
     store_detections(out, results, key, tracker)
     return results, detections_from_coco(results, frames), tracker
 
@@ -477,7 +529,7 @@ def _result(run, protocol: str, opts, det_cfg, tile_cfg, key, frames, results, s
     return {
         "run": str(run.path), "protocol": protocol, "stride": stride,
         "stride_note": stride_note(stride),
-        "model": key["model"], "backend": det_cfg.backend, "imgsz": det_cfg.imgsz,
+        "model": key.get("model"), "backend": det_cfg.backend, "imgsz": det_cfg.imgsz,
         "precision": det_cfg.precision, "precision_note": precision_note(det_cfg),
         "tile_px": tile_cfg.tile_px, "overlap_px": tile_cfg.overlap_px, "full_frame": tile_cfg.full_frame,
         "iou_min": opts.iou_min, "bins_spec": opts.bins, "bin_edges_m": [float(e) for e in edges],
@@ -497,8 +549,8 @@ def _write_outputs(run, out: Path, opts, result, scored: Scored, dets, frames, t
     stride = int(opts.stride)
     crossing = {s: v["drop_below_range_m"] for s, v in summary["series"].items()}
     park_figure(out / "figure.png", _plain(table),
-                title=f"{run.path.name}: {result['protocol']}, {Path(result['model']).name} ({det_cfg.backend}"
-                      f"{'' if det_cfg.precision == 'auto' else ', ' + det_cfg.precision}), "
+                title=f"{run.path.name}: {result['protocol']}, {Path(result['model']).name} ({result['backend']}"
+                      f"{'' if result['precision'] == 'auto' else ', ' + result['precision']}), "
                       + (f"tiles {tile_cfg.tile_px}px @ {det_cfg.imgsz}" if tiler is None else
                          f"adaptive tiles ({tiler.cfg.goal} goal) @ {det_cfg.imgsz}"),
                 subtitle="" if stride == 1 else stride_note(stride),
@@ -530,7 +582,8 @@ def _write_manifest(out: Path, opts, key, tracker, intent_note, cached, det_cfg,
                     "intent_model": opts.intent_model, "intent": intent_note, "rerun": opts.rerun,
                     "detector": asdict(det_cfg), "tiles": asdict(tile_cfg),
                     "tiling": result.get("tiling", {"mode": "uniform"})},
-        "detections_cached": cached, "timings": result["timings"], "sweep_scale_out": scale,
+        "detections_cached": cached, "detections_source": result["detections_source"],
+        "timings": result["timings"], "sweep_scale_out": scale,
         "git_revision": runio.git_revision(),
         "versions": runio.versions(), "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     })
