@@ -35,6 +35,19 @@ def test_int8_needs_openvino_and_calibration():
         load_detector(DetectorConfig(precision="int8"))
 
 
+def test_precision_environment_variable(monkeypatch):
+    """RANGEBENCH_OV_PRECISION=f32 replaces "auto" only; a bad value is one line naming it."""
+    monkeypatch.setenv("RANGEBENCH_OV_PRECISION", "f32")
+    assert DetectorConfig().precision == "f32" and DetectorConfig(precision="int8").precision == "int8"
+    monkeypatch.setenv("RANGEBENCH_OV_PRECISION", "auto")
+    assert DetectorConfig().precision == "auto"
+    monkeypatch.delenv("RANGEBENCH_OV_PRECISION")
+    assert DetectorConfig().precision == "auto"
+    monkeypatch.setenv("RANGEBENCH_OV_PRECISION", "bf16")
+    with pytest.raises(RangebenchError, match="^RANGEBENCH_OV_PRECISION: expected f32 or auto, got 'bf16'$"):
+        DetectorConfig()
+
+
 def test_int8_quantises_offline_and_detects_like_f32(tmp_path, monkeypatch):
     # no network: a download attempt would fail loudly instead of hanging
     monkeypatch.setenv("YOLO_OFFLINE", "1")

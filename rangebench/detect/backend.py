@@ -30,6 +30,9 @@ log = logging.getLogger(__name__)
 
 BACKENDS = ("torch", "onnx", "openvino")
 PRECISIONS = ("auto", "f32", "int8")
+# Replaces precision "auto" (never an explicit f32 or int8): "f32" makes OpenVINO run full
+# precision on every CPU, as a plain AVX2 machine does (scripts/test.sh's emulation pass).
+PRECISION_ENV = "RANGEBENCH_OV_PRECISION"
 DEFAULT_WEIGHTS = "yolo11n-pose.pt"
 PAD_VALUE = 114  # ultralytics' letterbox grey
 
@@ -49,7 +52,9 @@ class DetectorConfig:
     ``"auto"`` lets OpenVINO choose (bf16 on CPUs with AMX/AVX512-BF16, about 2.5x faster
     than f32 there, scores within ~0.01), ``"f32"`` forces full precision, ``"int8"`` runs
     an INT8 model quantised on calibration frames (OpenVINO only; ``detect.int8``); torch
-    and ONNX always run f32. ``threads``: torch CPU threads; ``None`` takes ``OMP_NUM_THREADS``
+    and ONNX always run f32. The environment variable ``RANGEBENCH_OV_PRECISION=f32`` turns
+    ``"auto"`` into ``"f32"`` (``"auto"`` or unset leaves it; an explicit precision is never
+    changed). ``threads``: torch CPU threads; ``None`` takes ``OMP_NUM_THREADS``
     when the user set it, else 1 (ultralytics' own default, and on a shared CPU two
     OpenMP threads were 5-15x slower than one here); OpenVINO and ONNX Runtime manage
     their own threads. ``device``: the torch backend's ``cpu``, ``cuda`` or ``cuda:N``
@@ -71,6 +76,8 @@ class DetectorConfig:
     def __post_init__(self):
         if self.threads is not None and int(self.threads) < 1:
             raise field_error("threads", f"expected >= 1, got {self.threads}")
+        if self.precision == "auto":
+            object.__setattr__(self, "precision", precision_from_env())
         if self.precision not in PRECISIONS:
             raise field_error("precision", f"expected one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if self.backend not in BACKENDS:
@@ -85,6 +92,17 @@ class DetectorConfig:
             raise field_error("batch", f"expected >= 1, got {self.batch}")
         object.__setattr__(self, "imgsz", int(self.imgsz))
         object.__setattr__(self, "batch", int(self.batch))
+
+
+def precision_from_env() -> str:
+    """``"f32"`` when ``RANGEBENCH_OV_PRECISION=f32``, else ``"auto"``; any other value is
+    one error naming the variable."""
+    v = os.environ.get(PRECISION_ENV, "").strip().lower()
+    if v in ("", "auto"):
+        return "auto"
+    if v in ("f32", "fp32"):
+        return "f32"
+    raise RangebenchError(f"{PRECISION_ENV}: expected f32 or auto, got {v!r}")
 
 
 def default_weights() -> Path:
