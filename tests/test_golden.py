@@ -1,145 +1,114 @@
-"""Golden runs: a fixed small Park and Resort place + eval give byte-identical
-``ground_truth.json`` and identical ``metrics.json`` (timings, paths and versions aside)
-to the digests recorded here. A refactor must not move them; a change that legitimately
-alters a result updates the digest and says why in its commit message.
+"""Golden runs: a fixed small Park and Resort place + eval (640x360, 60 frames, mannequin,
+seed 0; ``tests/golden_runs.py``) compared field by field with the documents checked in
+under ``tests/golden/<protocol>/``, each field within the tolerance its name gives it
+(``tests/golden_compare.py``: ids and counts exact, pixels +-0.05 px, distances +-1e-3 m,
+scores +-0.02, rates +-1/n, D50 within its interval). A failure names each field's JSON
+path, both values and the tolerance.
 
-Recorded on the code of 2026-12-17 (before the protocols/replay/run-folder restructuring);
-re-recorded by issue 15: the Park run's cutout is now a real-person cutout (the default
---cutout-source real) and every annotation and row carries series / view-elevation fields.
+- ``ground_truth.json`` of place against the golden one;
+- ``metrics.json`` of eval run on the frozen ``detections.json`` (no detector runs), so it
+  guards matching, tracking and binning whatever the detector does on this CPU;
+- the detector end to end (OpenVINO at f32) against the frozen detections, matched by IoU.
+
+Re-record (and see what moved): ``.venv/bin/python scripts/record_goldens.py``.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 
 import pytest
 
-GOLDEN_PARK = """
-name: goldenpark
-kind: procedural
-camera: {width_px: 3840, height_px: 2160, dfov_deg: 40.0}
-fps: 30
-sequence_length: 60
-n_sequences: 1
-allowed_classes: [grass, path, plaza, roof]
-procedural:
-  world: park
-  seed: 5
-  extent_m: 200
-  texel_m: 0.25
-  n_trees: 8
-  n_benches: 2
-  tree_belt: false
-  flight:
-    pattern: transect
-    start_xy_m: [0, -20]
-    heading_deg: 0
-    speed_mps: 2.0
-    altitude_m: [6, 6]
-    gimbal_pitch_deg: [-18, -18]
-    yaw_sweep_deg: 0
-"""
-
-GOLDEN_RESORT = """
-name: goldenresort
-kind: procedural
-camera: {width_px: 3840, height_px: 2160, dfov_deg: 40.0}
-fps: 30
-sequence_length: 120
-allowed_classes: [plaza, sand, grass]
-procedural:
-  world: resort
-  seed: 11
-  extent_m: 200
-  texel_m: 0.25
-  n_trees: 0
-  n_benches: 2
-  building: false
-  tree_belt: false
-  flight:
-    pattern: hover
-    start_xy_m: [0, -42]
-    heading_deg: 0
-    speed_mps: 0.3
-    altitude_m: [4.0, 4.0]
-    gimbal_pitch_deg: [-16, -16]
-    yaw_sweep_deg: 0
-"""
-
-# keys of metrics.json that say how long, where or with what versions, not what was measured
-VOLATILE = {"timings", "run", "outputs"}
-
-DIGESTS = {
-    "park": {"ground_truth": "c9dd12a233ed9c113c0a97d2d31de6752f6c402a86a4d40a8c67f3f39f94e334",
-             "metrics": "ad0de760eedb653fb28b7fb2bd94fe9ec13e11661dc7f09f3dbfb1e7fbb1abb4"},
-    "resort": {"ground_truth": "118f7750877cab2890b31e7ad175833d4e1a01cb7526ec3b319cc52b9473115c",
-               "metrics": "f2d6bd7affb7fdf688222b1ff9eb30196db10b365fe920696ec2ee628bdc224c"},
-}
-
-
-def _canonical(obj):
-    """Floats to 9 significant digits (JSON round trips exactly, but be explicit), NaN as a
-    string, dict keys sorted by json.dumps."""
-    if isinstance(obj, float):
-        return "nan" if math.isnan(obj) else float(f"{obj:.9g}")
-    if isinstance(obj, dict):
-        return {k: _canonical(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_canonical(v) for v in obj]
-    return obj
-
-
-def metrics_digest(path) -> str:
-    """sha256 of metrics.json without its volatile keys, canonically serialised."""
-    doc = json.loads(path.read_text())
-    doc = {k: v for k, v in doc.items() if k not in VOLATILE}
-    doc["model"] = doc["model"].rsplit("/", 1)[-1]  # the file, not where it is installed
-    return hashlib.sha256(json.dumps(_canonical(doc), sort_keys=True).encode()).hexdigest()
-
-
-def file_digest(path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+from tests import golden_runs as G
+from tests.golden_compare import compare, compare_detections, report
 
 
 @pytest.fixture(scope="module")
-def golden_env(tmp_path_factory):
+def placed(tmp_path_factory):
+    """protocol -> its placed run folder (placed once per module)."""
     root = tmp_path_factory.mktemp("golden")
-    (root / "goldenpark.yaml").write_text(GOLDEN_PARK)
-    (root / "goldenresort.yaml").write_text(GOLDEN_RESORT)
+    G.write_scenes(root)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("RANGEBENCH_FOOTAGE", str(root / "footage"))
-        yield root
+        runs: dict = {}
+
+        def get(protocol: str):
+            if protocol not in runs:
+                runs[protocol] = G.place(root, protocol)
+            return runs[protocol]
+
+        yield get
 
 
-def _place_and_eval(root, protocol: str):
-    from rangebench.detect import DetectorConfig
-    from rangebench.evaluate.pipeline import EvalOptions, run_eval
-    from rangebench.place import PlaceConfig
-    from rangebench.place.run import run_place
-
-    if protocol == "park":
-        cfg = PlaceConfig(scene=str(root / "goldenpark.yaml"), seed=0, sequences=1, characters=5, cutouts=1,
-                          body="mannequin", size=(640, 360))
-    else:
-        cfg = PlaceConfig(scene=str(root / "goldenresort.yaml"), seed=0, characters=1, cutouts=0, body="mannequin",
-                          size=(640, 360), resort_intents=1, resort_seconds=2.0)
-    run = root / protocol
-    run_place(cfg, run, show_progress=False)
-    # torch on one thread: OpenVINO's bf16 kernels on this CPU give keypoint confidences that
-    # move in the third decimal with the process's threading state (seen: after other tests)
-    det = DetectorConfig(backend="torch", threads=1)
-    run_eval(EvalOptions(run=run, bins="10m", detector=det, rerun=False, progress=False, n_boot=200))
-    return run
+@pytest.mark.parametrize("protocol", G.PROTOCOLS)
+def test_golden_ground_truth(placed, protocol):
+    run = placed(protocol)
+    got = json.loads((run / "ground_truth.json").read_text())
+    moved = compare(G.golden(protocol, "ground_truth.json"), got)
+    assert not moved, report(moved, f"{protocol}/ground_truth.json")
 
 
-@pytest.mark.parametrize("protocol", ["park", "resort"])
-def test_golden_run_is_unchanged(golden_env, protocol):
-    run = _place_and_eval(golden_env, protocol)
-    got = {"ground_truth": file_digest(run / "ground_truth.json"), "metrics": metrics_digest(run / "metrics.json")}
-    m = json.loads((run / "metrics.json").read_text())
-    # the run measures something: people found, keypoints and intent read (so the digest guards real
-    # values; the resort subject's windows all fall under the shipped model's abstain rule)
+@pytest.mark.parametrize("protocol", G.PROTOCOLS)
+def test_golden_metrics_from_frozen_detections(placed, protocol):
+    run = placed(protocol)
+    m = G.evaluate(run, G.golden_detections(protocol))
+    # the run measures something: people found, keypoints and intent read (the resort
+    # subject's windows all fall under the shipped model's abstain rule)
     assert m["n_detections"] > 0 and any(r["n_matched"] > 0 and r.get("intent_pred_all_windows") for r in m["rows"])
-    assert got == DIGESTS[protocol]
+    assert m["detections_source"]["kind"] == "file" and m["backend"] == "given"
+    moved = compare(G.golden(protocol, "metrics.json"), G.normalised_metrics(m))
+    assert not moved, report(moved, f"{protocol}/metrics.json")
+
+
+@pytest.mark.parametrize("protocol", G.PROTOCOLS)
+def test_detector_end_to_end_within_tolerance(placed, protocol):
+    """The detector (OpenVINO, f32 precision hint) on this machine finds what the frozen
+    detections hold: boxes matched at IoU >= 0.5 overlap at >= 0.9, scores within 0.02,
+    sure keypoints within 2 px, at most 2 detections away from the score threshold
+    unmatched. (Measured here on the golden frames: torch f32 against the frozen OpenVINO
+    f32 detections is within all of these.)"""
+    run = placed(protocol)
+    m = G.evaluate(run, None)
+    assert m["precision"] == "f32" and m["detections_source"] == {"kind": "sweep"}
+    got = json.loads((run / "detections.json").read_text())
+    frozen = json.loads(G.golden_detections(protocol).read_text())
+    problems = compare_detections(frozen, got)
+    assert not problems, "\n".join([f"{protocol}: detector vs frozen detections, {len(problems)} problem(s):"]
+                                   + problems[:20] + ["(if intended: .venv/bin/python scripts/record_goldens.py --resweep)"])
+    assert abs(len(got) - len(frozen)) <= 2
+
+
+def test_comparator_names_field_values_and_tolerance():
+    """The comparator on literal documents: what passes, what fails and what it says."""
+    golden = {"n_frames": 60, "detection_rate": 0.5, "distance_m": 20.0, "bbox": [10.0, 20.0, 5.0, 8.0],
+              "series": "avatar", "drop_below_range_m": 22.5, "drop_below_range_ci_m": [22.0, 23.0],
+              "oks": 0.8, "keypoints": [1.0, 2.0, 2], "threshold": 0.5}
+    same = dict(golden, detection_rate=0.5 + 1 / 61, distance_m=20.0009, bbox=[10.04, 20.0, 5.0, 8.0],
+                drop_below_range_m=22.9, oks=0.815, keypoints=[1.04, 2.0, 2])
+    assert compare(golden, same) == []
+    bad = dict(golden, detection_rate=0.5 + 1.5 / 60, distance_m=20.002, bbox=[10.06, 20.0, 5.0, 8.0],
+               series="real", drop_below_range_m=23.5, oks=0.83, keypoints=[1.0, 2.0, 1], threshold=0.5001,
+               n_frames=59, d90_m=40.0)
+    moved = {m.path: m for m in compare(golden, bad)}
+    assert set(moved) == {"$.detection_rate", "$.distance_m", "$.bbox[0]", "$.series", "$.drop_below_range_m",
+                          "$.oks", "$.keypoints[2]", "$.threshold", "$.n_frames", "$.d90_m"}
+    assert str(moved["$.distance_m"]) == "$.distance_m: golden 20.0, got 20.002 (+-0.001 m)"
+    assert "+-1/n_frames = +-1/60" in moved["$.detection_rate"].tolerance
+    assert "within the golden interval [22.000, 23.000] m" in moved["$.drop_below_range_m"].tolerance
+    assert "re-record with .venv/bin/python scripts/record_goldens.py" in moved["$.d90_m"].tolerance
+    assert compare({"a": [1, 2]}, {"a": [1]})[0].path == "$.a[len]"
+    text = report(list(moved.values()), "x/metrics.json", limit=3)
+    assert text.startswith("x/metrics.json: 10 field(s) differ") and "... and 7 more" in text
+
+
+def test_detections_file_errors_are_one_line(placed, tmp_path):
+    from rangebench.errors import RangebenchError
+    from rangebench.evaluate.pipeline import EvalOptions, run_eval
+
+    with pytest.raises(RangebenchError, match="none.json: detections file not found"):
+        EvalOptions(run=placed("park"), detections_file=tmp_path / "none.json")
+    rows = json.loads(G.golden_detections("park").read_text())
+    bad = tmp_path / "detections.json"
+    bad.write_text(json.dumps(rows[:3] + [dict(rows[0], image_id=999)]))
+    with pytest.raises(RangebenchError, match="holds detections of frame 999, but the run has 60 frames"):
+        run_eval(EvalOptions(run=placed("park"), detections_file=bad, rerun=False, progress=False, n_boot=10))
