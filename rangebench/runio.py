@@ -165,6 +165,26 @@ def versions() -> dict:
     return out
 
 
+def cpu_description() -> str:
+    """The CPU in a few words, with the vector units that change numerics: e.g.
+    ``"AMD EPYC (avx2; no avx512, no amx)"`` (Linux ``/proc/cpuinfo``; elsewhere
+    ``platform.processor()``)."""
+    name, flags = platform.processor() or "unknown CPU", set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and name in ("", "unknown CPU", platform.processor()):
+                name = value.strip()
+            elif key.strip() == "flags":
+                flags = set(value.split())
+                break
+    except OSError:
+        return name
+    have = [f for f in ("avx2", "avx512f", "avx512_bf16", "amx_bf16") if f in flags]
+    lacks = [f for f in ("avx512", "amx") if not any(x.startswith(f) for x in flags)]
+    return f"{name} ({', '.join(have) or 'no avx2'}" + (f"; no {', no '.join(lacks)})" if lacks else ")")
+
+
 def runs_root() -> Path:
     """Where run folders go by default (``RANGEBENCH_RUNS`` overrides)."""
     return Path(os.environ.get("RANGEBENCH_RUNS") or Path.cwd() / "runs")

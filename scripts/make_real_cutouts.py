@@ -9,6 +9,11 @@ ultralytics ``assets/bus.jpg`` (four pedestrians: two whole, two cut by the imag
 border), ultralytics ``assets/zidane.jpg`` (two men from the waist up), matplotlib
 ``sample_data/grace_hopper.jpg`` (a portrait); the rest show no people. Only whole,
 full-body people are usable: the two middle pedestrians of bus.jpg.
+
+The pose model runs at f32 (``extract_photo_cutout``'s default; OpenVINO's precision
+hint), and meta.json records the precision and the CPU (``pose_precision``,
+``made_on_cpu``). The shipped two were made before that, at bf16 on an AMX Xeon (their
+``made_with_note``); made again here the crop moves by up to 3 px.
 """
 
 from __future__ import annotations

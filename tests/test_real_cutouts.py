@@ -44,6 +44,8 @@ def test_shipped_real_cutout(folder):
     # ankles near the bottom of the silhouette, head keypoints near the top
     assert kp[15:17, 1].min() > ys.min() + 0.8 * (ys.max() - ys.min())
     assert kp[0, 1] < ys.min() + 0.2 * (ys.max() - ys.min())
+    # made by a detector: the precision it ran at and the CPU are recorded
+    assert c.meta["pose_precision"].split()[0] in ("f32", "bf16") and c.meta["made_on_cpu"]
     prov = c.meta["provenance"]
     for key in ("package", "version", "file", "sha256", "licence"):
         assert isinstance(prov.get(key), str) and prov[key], key
@@ -63,13 +65,29 @@ def test_photo_extraction_reproduces_a_shipped_cutout(tmp_path):
     name = "real_bus_pedestrian_black_coat"
     p = mk.PEOPLE[name]
     r = extract_photo_cutout(mk.packaged_file(p["package"], p["file"]), tmp_path / name,
-                             person_at_px=p["person_at_px"], height_m=p["height_m"], source="test")
+                             person_at_px=p["person_at_px"], height_m=p["height_m"], source="test", precision="f32")
     assert r["static"] and r["real"] and r["mask_method"] == "grabcut"
     mine, shipped = load_cutout(tmp_path / name), load_cutout(SHIPPED / name)
-    assert mine.meta["crop_xyxy_px"] == shipped.meta["crop_xyxy_px"]
-    a, b = mine.frames_rgba[0][..., 3] >= 128, shipped.frames_rgba[0][..., 3] >= 128
-    assert (a & b).sum() / (a | b).sum() > 0.95
-    assert np.abs(mine.keypoints[0, :, :2] - shipped.keypoints[0, :, :2]).max() < 1.0
+    assert mine.meta["pose_precision"].startswith("f32 ") and mine.meta["made_on_cpu"]
+    # the shipped one was made at bf16 (AMX Xeon): its boxes, so the crop, move by a pixel or so
+    # against f32 (measured on an AVX2 AMD EPYC: [181, 368, 385, 904] vs [181, 368, 385, 905])
+    a_box, b_box = np.array(mine.meta["crop_xyxy_px"]), np.array(shipped.meta["crop_xyxy_px"])
+    assert np.abs(a_box - b_box).max() <= 2, f"crop {a_box.tolist()} vs shipped {b_box.tolist()} (+-2 px)"
+    shape = tuple(int(v) + 1 for v in np.maximum(a_box, b_box)[[3, 2]])
+    a, b = _in_photo(mine, shape), _in_photo(shipped, shape)
+    iou = (a & b).sum() / (a | b).sum()
+    assert iou >= 0.98, f"mask IoU {iou:.4f} with the shipped cutout (>= 0.98)"  # measured 0.997
+    kp_mine = mine.keypoints[0, :, :2] + a_box[:2]
+    kp_shipped = shipped.keypoints[0, :, :2] + b_box[:2]
+    assert np.abs(kp_mine - kp_shipped).max() < 1.0  # photo pixels; measured 0.82
+
+
+def _in_photo(c, shape: tuple[int, int]) -> np.ndarray:
+    """A cutout's mask (alpha >= 128) placed at its crop on a (H, W) canvas of photo pixels."""
+    x0, y0, x1, y1 = c.meta["crop_xyxy_px"]
+    canvas = np.zeros(shape, bool)
+    canvas[y0:y1, x0:x1] = c.frames_rgba[0][..., 3] >= 128
+    return canvas
 
 
 def test_static_cutout_meta_rules(tmp_path):

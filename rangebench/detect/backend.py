@@ -238,6 +238,15 @@ class PoseDetector:
     def name(self) -> str:
         return self.weights_path.name
 
+    def inference_precision(self) -> str:
+        """The precision the model computes in: OpenVINO's compiled inference precision
+        (``"f32"``, ``"bf16"``, ...; what ``"auto"`` chose on this CPU), ``"f32"`` for torch
+        and ONNX Runtime."""
+        if self._ov_u8 is None:
+            return "f32"
+        hint = self._ov_u8.compiled.get_property("INFERENCE_PRECISION_HINT")
+        return str(getattr(hint, "type_name", hint)).lower()
+
     def input_hw(self, width_px: int, height_px: int, imgsz: int) -> tuple[int, int, float]:
         """Model input (H, W) for an image and the scale applied: long side -> ``imgsz``,
         short side padded up to the stride (rectangular inference)."""
