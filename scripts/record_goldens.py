@@ -2,13 +2,15 @@
 say what moved against the ones they replace, with the same comparator the test uses.
 
     .venv/bin/python scripts/record_goldens.py              # ground truth + metrics; frozen detections kept
-    .venv/bin/python scripts/record_goldens.py --resweep    # also re-freeze detections.json (OpenVINO f32)
+    .venv/bin/python scripts/record_goldens.py --resweep    # also re-freeze the composite video(s) and
+                                                            # their detections.json (OpenVINO f32)
     .venv/bin/python scripts/record_goldens.py --check      # compare only, write nothing
 
 Metrics are always computed from the frozen detections.json (the one kept, or the one just
 swept with --resweep). Re-sweep when place's output changed (composite frames or ground
-truth), since the frozen detections belong to the old frames; a change in eval alone
-(matching, tracking, binning, new metrics fields) needs no re-sweep.
+truth) beyond what another CPU moves, since the frozen detections belong to the frozen
+frames; a change in eval alone (matching, tracking, binning, new metrics fields) needs no
+re-sweep.
 """
 
 from __future__ import annotations
@@ -48,12 +50,14 @@ def record(protocol: str, root: Path, resweep: bool, check: bool) -> list[str]:
     frozen = out_dir / "detections.json"
     lines = []
     if resweep or not frozen.exists():
-        G.evaluate(run, None)  # the detector on this machine, f32
+        G.evaluate(run, None)  # the detector on this machine, f32, on this place's frames
         swept = json.loads((run / "detections.json").read_text())
         lines += _detection_moves(frozen, swept)
         frozen_now = root / f"{protocol}_frozen" / "detections.json"
         frozen_now.parent.mkdir()
         shutil.copyfile(run / "detections.json", frozen_now)
+        for clip in G.clip_files(run):  # the frames those detections were found in
+            shutil.copyfile(clip, frozen_now.parent / clip.name)
     else:
         frozen_now = frozen
     metrics = G.normalised_metrics(G.evaluate(run, frozen_now))
@@ -63,7 +67,8 @@ def record(protocol: str, root: Path, resweep: bool, check: bool) -> list[str]:
     if not check:
         if frozen_now != frozen:
             out_dir.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(frozen_now, frozen)
+            for f in frozen_now.parent.iterdir():
+                shutil.copyfile(f, out_dir / f.name)
         _write(out_dir / "ground_truth.json", gt, None)
         _write(out_dir / "metrics.json", metrics, 1)
     return lines

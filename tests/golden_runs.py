@@ -1,13 +1,17 @@
 """The golden Park and Resort runs (640x360, mannequin bodies, seed 0) and their checked-in
-documents in ``tests/golden/<protocol>/``: ``ground_truth.json`` (place), a frozen
-``detections.json`` (the detector's output, OpenVINO at f32) and ``metrics.json`` (eval of
-those frozen detections, so it guards matching, tracking and binning whatever the detector
-does on the machine at hand). ``tests/test_golden.py`` compares fresh runs with them;
+documents in ``tests/golden/<protocol>/``: ``ground_truth.json`` (place), the frozen
+composite video(s) (``composite*.mp4``) with the ``detections.json`` the detector (OpenVINO
+at f32) found in them, and ``metrics.json`` (eval of those frozen detections, so it guards
+matching, tracking and binning whatever the detector does on the machine at hand). The
+videos are frozen because a fresh place's pixels move with the CPU's BLAS kernels (seen:
+OpenBLAS forced to Nehalem's kernels moved keypoints by up to 4 px from frame ~30 on, the
+ground truth staying within +-0.05 px), so the end-to-end detector check runs on them. ``tests/test_golden.py`` compares fresh runs with them;
 ``scripts/record_goldens.py`` re-records them."""
 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
@@ -127,3 +131,18 @@ def golden(protocol: str, name: str):
 
 def golden_detections(protocol: str) -> Path:
     return GOLDEN_DIR / protocol / "detections.json"
+
+
+def clip_files(run: Path) -> list[Path]:
+    """The composite video file(s) of a run folder."""
+    from rangebench.runfolder import load_run
+
+    return [c.path for c in load_run(run).clips]
+
+
+def with_frozen_videos(run: Path, protocol: str, dst: Path) -> Path:
+    """A copy of ``run`` at ``dst`` whose composite videos are the frozen golden ones."""
+    shutil.copytree(run, dst)
+    for clip in clip_files(dst):
+        shutil.copyfile(GOLDEN_DIR / protocol / clip.name, clip)
+    return dst

@@ -8,7 +8,8 @@ path, both values and the tolerance.
 - ``ground_truth.json`` of place against the golden one;
 - ``metrics.json`` of eval run on the frozen ``detections.json`` (no detector runs), so it
   guards matching, tracking and binning whatever the detector does on this CPU;
-- the detector end to end (OpenVINO at f32) against the frozen detections, matched by IoU.
+- the detector end to end (OpenVINO at f32) on the frozen composite video against the
+  frozen detections, matched by IoU.
 
 Re-record (and see what moved): ``.venv/bin/python scripts/record_goldens.py``.
 """
@@ -61,13 +62,13 @@ def test_golden_metrics_from_frozen_detections(placed, protocol):
 
 
 @pytest.mark.parametrize("protocol", G.PROTOCOLS)
-def test_detector_end_to_end_within_tolerance(placed, protocol):
-    """The detector (OpenVINO, f32 precision hint) on this machine finds what the frozen
-    detections hold: boxes matched at IoU >= 0.5 overlap at >= 0.9, scores within 0.02,
+def test_detector_end_to_end_within_tolerance(placed, protocol, tmp_path):
+    """The detector (OpenVINO, f32 precision hint) on this machine, run on the frozen
+    composite video, finds what the frozen detections hold: boxes matched at IoU >= 0.5 overlap at >= 0.9, scores within 0.02,
     sure keypoints within 2 px, at most 2 detections away from the score threshold
     unmatched. (Measured here on the golden frames: torch f32 against the frozen OpenVINO
     f32 detections is within all of these.)"""
-    run = placed(protocol)
+    run = G.with_frozen_videos(placed(protocol), protocol, tmp_path / protocol)
     m = G.evaluate(run, None)
     assert m["precision"] == "f32" and m["detections_source"] == {"kind": "sweep"}
     got = json.loads((run / "detections.json").read_text())
