@@ -55,3 +55,37 @@ def test_encoder_threads_must_be_fixed(tmp_path):
     with pytest.raises(ValueError, match="threads must be >= 1"):
         VideoWriter(tmp_path / "x.mp4", 30, 64, 64, threads=0)
     assert not (tmp_path / "x.mp4").exists()
+
+
+PLACE = """
+import os, sys
+from pathlib import Path
+cpus = sys.argv[2]
+if cpus != "all":
+    os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
+root = Path(sys.argv[1])
+root.mkdir(parents=True)
+os.environ["RANGEBENCH_FOOTAGE"] = str(root / "footage")
+from tests import golden_runs as G
+G.write_scenes(root)
+G.place(root, "resort")
+"""
+
+
+def _place(root, cpus: str) -> dict[str, str]:
+    r = subprocess.run([sys.executable, "-c", PLACE, str(root), cpus], cwd=ROOT, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    videos = sorted(root.rglob("*.mp4"))
+    assert {p.name for p in videos} == {"clip.mp4", "composite_0.mp4"}, videos
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in videos}
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs 2 or more CPUs to compare one core with several")
+def test_render_and_place_on_one_core_give_the_bytes_of_all_cores(tmp_path):
+    """The golden Resort scene rendered and placed (60 frames, 640x360) pinned to one CPU
+    and on every CPU: the same footage clip.mp4 and composite bytes."""
+    one = _place(tmp_path / "one", str(min(os.sched_getaffinity(0))))
+    every = _place(tmp_path / "all", "all")
+    assert one == every
