@@ -178,16 +178,18 @@ def test_compare_draws_two_evaluated_runs_labelled_by_what_produced_them(evaluat
     a, b = tmp_path / "run_a", tmp_path / "run_b"
     for d in (a, b):
         shutil.copytree(run, d)
-    for d, extra in ((a, ()), (b, ("--precision", "f32"))):
+    # run_a at precision auto, which is what its label is about (the suite's f32 default lifted);
+    # run_b at f32 (the suite's, as the cached detections of the evaluated run were made)
+    for d, extra, env in ((a, (), {"RANGEBENCH_OV_PRECISION": "auto"}), (b, ("--precision", "f32"), None)):
         r = run_cli("eval", "--run", d, "--bins", BINS, "--no-full-frame", "--no-rerun", "--no-intent", *extra,
-                    "--json", timeout=300)
+                    "--json", env=env, timeout=300)
         assert r.returncode == 0, r.stderr
     out = tmp_path / "cmp.png"
     r = run_cli("compare", a, b, "--out", out, "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     ma, mb = (json.loads((d / "metrics.json").read_text()) for d in (a, b))
-    assert mb["precision"] == "f32" and not mb["detections_cached"]
+    assert ma["precision"] == "auto" and not ma["detections_cached"] and mb["precision"] == "f32"
     ra, rb = res["runs"]
     assert ra["label"] == "run_a: yolo11n-pose.pt openvino auto, uniform 640/128 px @ 640"
     assert rb["label"] == "run_b: yolo11n-pose.pt openvino f32, uniform 640/128 px @ 640"
