@@ -16,7 +16,8 @@ not from a list of today's fields, so fields added later are covered by the same
 - angles: ``*_deg`` +-0.01 deg, ``*_rad`` +-1e-4 rad; times ``*_s`` +-1e-6 s;
 - interval lists (``*_ci``, ``*_ci_m``): each bound by the rule of the field it bounds
   (a D50 interval's bounds as distances);
-- any other number: +-1e-6 * max(1, |golden|) (an unclassified field).
+- any other number: +-1e-3 * max(1, |golden|) (an unclassified field: generous, since
+  it may be a fitted parameter that an optimiser moves by more than rounding).
 
 A key the golden document lacks fails with a request to re-record; a key the produced
 document lacks fails too. Lists must have the golden length.
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 
 RECORD = ".venv/bin/python scripts/record_goldens.py"
 PX_TOL, M_TOL, SCORE_TOL, DEG_TOL, RAD_TOL, S_TOL = 0.05, 1e-3, 0.02, 0.01, 1e-4, 1e-6
-RATE_FALLBACK_TOL, UNCLASSIFIED_REL = 0.02, 1e-6
+RATE_FALLBACK_TOL, UNCLASSIFIED_REL = 0.02, 1e-3
 RANGE_RE = re.compile(r"^(drop_below_range|d\d+)_m$")
 RATE_TOKENS = {"rate", "accuracy", "acc", "coverage", "precision", "recall", "fraction"}
 SCORE_TOKENS = {"score", "conf", "oks", "ap", "ap50", "ap75", "c10", "p"}

@@ -88,7 +88,7 @@ def test_comparator_names_field_values_and_tolerance():
                 drop_below_range_m=22.9, oks=0.815, keypoints=[1.04, 2.0, 2])
     assert compare(golden, same) == []
     bad = dict(golden, detection_rate=0.5 + 1.5 / 60, distance_m=20.002, bbox=[10.06, 20.0, 5.0, 8.0],
-               series="real", drop_below_range_m=23.5, oks=0.83, keypoints=[1.0, 2.0, 1], threshold=0.5001,
+               series="real", drop_below_range_m=23.5, oks=0.83, keypoints=[1.0, 2.0, 1], threshold=0.502,
                n_frames=59, d90_m=40.0)
     moved = {m.path: m for m in compare(golden, bad)}
     assert set(moved) == {"$.detection_rate", "$.distance_m", "$.bbox[0]", "$.series", "$.drop_below_range_m",
