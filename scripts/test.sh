@@ -27,6 +27,11 @@ if [ $# -gt 0 ] || [ "${RANGEBENCH_SKIP_EMULATION:-0}" = "1" ]; then
   exit $rc
 fi
 
+if ! .venv/bin/python scripts/cpu_emulation.py --has-avx2; then
+  echo "second pass skipped: this CPU has no AVX2, the paths it would emulate" >&2
+  exit $rc
+fi
+
 # Another CPU, emulated: torch's and oneDNN's AVX2 kernels, NumPy without the AVX-512
 # dispatch targets this CPU has (none on an AVX2 machine: then the variable is empty),
 # OpenBLAS's Haswell kernels, llvmpipe's 256-bit vectors and OpenVINO at f32.
