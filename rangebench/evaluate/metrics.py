@@ -398,8 +398,10 @@ def series_summary(srows: list[dict], weights: np.ndarray, scheme: str, bins: li
         f"the share of visible frames with >= {KPT_RANGE_MIN} of 17 keypoints"))["k8"], "m"))
     out.update(_intent_range(srows, weights, scheme))
     px = _curve(srows, weights, scheme, -np.log(_col(srows, "pixel_height")), _col(srows, "n_matched"))
-    out.update(_range_fields("h50", px.ranges({"h50": threshold}, lambda x: np.exp(-x), "px",
-                                              "the detection rate", ("largest", "smallest"))["h50"], "px"))
+    h50 = px.ranges({"h50": threshold}, lambda x: np.exp(-x), "px", "the detection rate", ("largest", "smallest"))["h50"]
+    if px.fit is None:
+        h50["note"] = "no row carries a person pixel height (Resort rows give the tracked person's distance only)"
+    out.update(_range_fields("h50", h50, "px"))
     out["fit_pixel_height"] = px.summary("px", lambda x: np.exp(-x), range_fit.FIT_MODEL_PX)
     out["sequences_for_5m"] = range_fit.sequences_for_target(out["d50_ci_m"], det.obs.n_clusters,
                                                              out["n_sequences"])
