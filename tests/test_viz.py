@@ -207,11 +207,16 @@ def test_park_figure_draws_the_fit_and_its_intervals():
                        "curve": {"range_m": [10.0, 50.0, 90.0], "p": [1.0, 0.6, 0.0], "lo": [0.9, 0.4, 0.0],
                                  "hi": [1.0, 0.8, 0.1]}}}
     (line,) = fitted_curves(ax, fits, bins)
-    assert list(line.get_xdata()) == pytest.approx([-0.1, 1.5, 3.0]) and list(line.get_ydata()) == [1.0, 0.6, 0.0]
+    assert list(line.get_xdata()) == pytest.approx([-0.1, 1.5, 2.7]) and list(line.get_ydata()) == [1.0, 0.6, 0.0]
     d50_markers(ax, fits, bins)
     whisker = next(ln for ln in ax.get_lines() if ln.get_gid() == "d50_ci")
     assert list(whisker.get_xdata()) == pytest.approx([1.34, 1.94]) and list(whisker.get_ydata()) == [0.5, 0.5]
     assert any(ln.get_gid() == "d90" for ln in ax.get_lines())
+    # the JSON-plain table holds an open last bin as hi_m None: a range there sits inside it
+    assert fitted_curves(ax, {"a": {"curve": {"range_m": [80.0, 112.5, 400.0], "p": [0.1] * 3, "lo": [0.0] * 3,
+                                              "hi": [0.2] * 3}}}, [dict(b, hi_m=None) if b["hi_m"] == float("inf")
+                                                                   else b for b in bins])[0].get_xdata() == \
+        pytest.approx([2.5 + 5 / 75, 3.0, 3.5])
     assert _d50_text("avatar", fits) == ", D50 55 m [46, 61]"
     few = {"avatar": dict(fits["avatar"], sequences_for_5m=4, fit={"n_characters": 8})}
     assert _d50_text("avatar", few) == ", D50 55 m [46, 61]; ~4 sequences for +-5 m"

@@ -271,14 +271,16 @@ def unmatched_panel(ax, fp_bins: list[dict], labels: list[str], overall: dict) -
 
 
 def _range_to_x(r_m: float, bins: list[dict]) -> float:
-    """Position of a range on the categorical bin axis (bin i spans i-0.5 .. i+0.5)."""
+    """Position of a range on the categorical bin axis (bin i spans i-0.5 .. i+0.5; an open
+    last bin from ``lo`` spans lo .. 2 lo, and beyond that its right edge)."""
     edges = []
     for b in bins:
         if (b["lo_m"], b["hi_m"]) not in edges:
             edges.append((b["lo_m"], b["hi_m"]))
     for i, (lo, hi) in enumerate(edges):
+        hi = math.inf if hi is None else hi  # an open last bin, as the JSON-plain table holds it
         if lo <= r_m < hi:
             if math.isinf(hi):
-                return float(i)
+                return i - 0.5 + min(1.0, (r_m - lo) / max(lo, 1e-9))
             return i - 0.5 + (r_m - lo) / (hi - lo)
     return float(len(edges) - 1)
