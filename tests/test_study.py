@@ -10,32 +10,12 @@ import pytest
 from rangebench.errors import RangebenchError
 from rangebench.study import MIN_WINDOW_M, next_window
 from tests.conftest import run_cli
+from tests.golden_runs import GOLDEN_PARK
 
-SMALL_PARK = """
-name: studypark
-kind: procedural
-camera: {width_px: 3840, height_px: 2160, dfov_deg: 40.0}
-fps: 30
-sequence_length: 30
-n_sequences: 1
-allowed_classes: [grass, path, plaza, roof]
-procedural:
-  world: park
-  seed: 5
-  extent_m: 200
-  texel_m: 0.25
-  n_trees: 8
-  n_benches: 2
-  tree_belt: false
-  flight:
-    pattern: transect
-    start_xy_m: [0, -20]
-    heading_deg: 0
-    speed_mps: 2.0
-    altitude_m: [6, 6]
-    gimbal_pitch_deg: [-18, -18]
-    yaw_sweep_deg: 0
-"""
+# the golden Park scene with 30-frame sequences: a study step is one short sequence
+SMALL_PARK = GOLDEN_PARK.replace("name: goldenpark", "name: studypark").replace("sequence_length: 60",
+                                                                                 "sequence_length: 30")
+assert "sequence_length: 30" in SMALL_PARK
 
 
 def test_next_window_aims_between_the_d90_and_d50_intervals():
