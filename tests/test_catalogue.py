@@ -112,12 +112,39 @@ def _detection_pt(d: Path) -> Path:
     return d / "det.pt"
 
 
+def _foreign_npz(path: Path) -> Path:
+    """A user's own .npz (not a rangebench motion)."""
+    import numpy as np
+
+    np.savez(path, weights=np.arange(5.0))
+    return path
+
+
 SRT_OK = ("1\n00:00:00,000 --> 00:00:00,033\nFrameCnt: 1 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n\n"
           "2\n00:00:00,033 --> 00:00:00,066\nFrameCnt: 2 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n")
 
 
 SRT_NO_HEIGHT = ("1\n2017.08.05 14:11:51,393,525\n[latitude : -20.2533] [longtitude : 149.0251] [iso : 100]\n\n"
                  "2\n2017.08.05 14:11:52,393,525\n[latitude : -20.2534] [longtitude : 149.0251] [iso : 100]\n")
+
+
+def _bvh(d: Path, row: int | None = None, col: int = 0, value: str = "", frames: int | None = None) -> Path:
+    """A real 20-frame CMU-named BVH clip; ``row``/``col`` replaced by ``value``, or the
+    header's ``Frames:`` set to ``frames``."""
+    from tests.test_bvh import CMU_NAMES, _neutral, write_bvh
+
+    p = d / "clip.bvh"
+    write_bvh(p, _neutral("dancing", 1, 20, fps=30.0), CMU_NAMES, fps=30.0)
+    lines = p.read_text().splitlines()
+    first = lines.index("MOTION") + 3
+    if row is not None:
+        vals = lines[first + row].split()
+        vals[col] = value
+        lines[first + row] = " ".join(vals)
+    if frames is not None:
+        lines[first - 2] = f"Frames: {frames}"
+    p.write_text("\n".join(lines) + "\n")
+    return p
 
 
 def _write(path: Path, data) -> Path:
@@ -273,6 +300,28 @@ CASES = [
     Case("eval-manifest-newer-format", lambda d, r: ["eval", "--run", _manifest_with(r, format_version=2)],
          r"run/manifest\.json: format_version 2 is newer than this rangebench reads \(format_version 1\): update "
          r"rangebench to read this run", needs_run=True),
+    # --- issue 24: motion import
+    Case("import-out-not-npz", lambda d, r: ["avatars", "import", _bvh(d), "--out", _write(d / "notes.txt", "my notes")],
+         r"--out \S+/notes\.txt: a motion is written as a \.npz file; give a name ending in \.npz or an existing folder"),
+    Case("import-out-foreign-npz", lambda d, r: ["avatars", "import", _bvh(d), "--out", _foreign_npz(d / "mine.npz")],
+         r"mine\.npz: exists and is not a rangebench motion; refused to overwrite it \(choose another --out, or pass "
+         r"--force to replace it\)"),
+    Case("import-out-under-a-file", lambda d, r: ["avatars", "import", _bvh(d), "--out",
+                                                  _write(d / "notes.txt", "my notes") / "m.npz"],
+         r"notes\.txt: is an existing file, not a folder; choose another --out"),
+    Case("import-rotation-1e308", lambda d, r: ["avatars", "import", _bvh(d, row=3, col=3, value="1e308"),
+                                                "--out", d / "m.npz"],
+         r"clip\.bvh: MOTION frame 4 \(line 138\): Hips Zrotation = 1e\+308: beyond \+-10000 for a rotation in degrees"),
+    Case("import-position-1e308", lambda d, r: ["avatars", "import", _bvh(d, row=3, col=1, value="1e308"),
+                                                "--out", d / "m.npz"],
+         r"clip\.bvh: MOTION frame 4 \(line 138\): Hips Yposition = 1e\+308: beyond \+-100000 for a position in "
+         r"file units"),
+    Case("import-rotation-nan", lambda d, r: ["avatars", "import", _bvh(d, row=0, col=10, value="nan"),
+                                              "--out", d / "m.npz"],
+         r"clip\.bvh: MOTION frame 1 \(line 135\): LeftLeg Xrotation = nan: not a finite number"),
+    Case("import-frames-header-short", lambda d, r: ["avatars", "import", _bvh(d, frames=5), "--out", d / "m.npz"],
+         r"clip\.bvh: MOTION: the header says 'Frames: 5' but 20 frame rows follow; correct the Frames line \(to 20 "
+         r"to import them all\) or cut the extra rows"),
     Case("model-not-a-model", lambda d, r: ["eval", "--run", r, "--model", _write(d / "m.pt", b"not a model"),
                                             "--backend", "torch"],
          r"m\.pt", needs_run=True),
@@ -298,6 +347,24 @@ def test_catalogue_case(case: Case, tmp_path, request):
         with open(os.environ["CATALOGUE_MESSAGES"], "a") as f:
             f.write(json.dumps({"id": case.id, "code": r.returncode, "line": lines[0].replace(str(tmp_path), "...")})
                     + "\n")
+
+
+def test_import_into_a_folder_writes_the_clip_npz_there(tmp_path):
+    """`avatars import clip.bvh --out DIR/` writes DIR/clip.npz (a traceback before); a
+    rerun replaces its own output; --force replaces a user's file it would refuse."""
+    from rangebench.bodies.motions import is_motion_file, load_motion
+
+    bvh = _bvh(tmp_path)
+    (tmp_path / "into").mkdir()
+    for _ in range(2):  # the second run overwrites its own output without --force
+        r = run_cli("avatars", "import", bvh, "--out", tmp_path / "into", "--json", timeout=300)
+        assert r.returncode == 0, r.stderr
+        assert json.loads(r.stdout)["out"] == str(tmp_path / "into" / "clip.npz")
+    assert load_motion(tmp_path / "into" / "clip.npz").n_frames == 20
+    foreign = _foreign_npz(tmp_path / "mine.npz")
+    r = run_cli("avatars", "import", bvh, "--out", foreign, "--force", timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert is_motion_file(foreign) and sorted(p.name for p in (tmp_path / "into").iterdir()) == ["clip.npz"]
 
 
 def test_messages_are_listed_in_the_docs():

@@ -148,7 +148,11 @@ class _Hierarchy:
         try:
             if len(tok) != 4:
                 raise ValueError
-            self.offsets[self.stack[-1]] = np.array([float(v) for v in tok[1:4]])
+            off = np.array([float(v) for v in tok[1:4]])
+            if not (np.abs(off) <= MAX_POSITION_UNITS).all():
+                raise file_error(self.path, f"line {line}: OFFSET {' '.join(tok[1:])}: beyond +-{MAX_POSITION_UNITS:g} "
+                                            f"file units (no skeleton is that large)")
+            self.offsets[self.stack[-1]] = off
         except (ValueError, IndexError):
             raise file_error(self.path, f"line {line}: OFFSET needs three numbers, got {' '.join(tok[1:])!r}") from None
 
@@ -186,8 +190,15 @@ class _Hierarchy:
         return i + 1
 
 
-def _read_motion(lines: list[str], i: int, n_ch: int, path: Path) -> tuple[np.ndarray, float]:
-    """The MOTION section from line index ``i``: (frames (T, n_ch), frame time s)."""
+# beyond these a value is no capture (a rotation of 1e308 degrees, a hip 1e308 units away):
+# refused rather than turned into a garbage pose (a real clip stays within a few turns and
+# a few hundred metres, in any unit the importer knows)
+MAX_ANGLE_DEG = 1e4
+MAX_POSITION_UNITS = 1e5
+
+
+def _motion_header(lines: list[str], i: int, path: Path) -> tuple[int, float, int]:
+    """(frames the header says, frame time s, index of the first data line) of MOTION."""
     meta = {}
     while i < len(lines) and len(meta) < 2:
         m = re.match(r"\s*(Frames|Frame Time)\s*:\s*(\S+)", lines[i], re.I)
@@ -200,17 +211,45 @@ def _read_motion(lines: list[str], i: int, n_ch: int, path: Path) -> tuple[np.nd
         raise file_error(path, "MOTION needs 'Frames:' and 'Frame Time:'") from None
     if n_frames < 1 or not frame_time > 0:
         raise file_error(path, f"Frames must be >= 1 and Frame Time > 0, got {n_frames}, {frame_time}")
+    return n_frames, frame_time, i
+
+
+def _read_motion(lines: list[str], i: int, n_ch: int, path: Path) -> tuple[np.ndarray, float, list[int]]:
+    """The MOTION section from line index ``i``: (frames (T, n_ch), frame time s, the line
+    number of each frame). Every data row is read: a header whose ``Frames:`` disagrees
+    with the rows that follow is refused with both numbers (importing only the header's
+    count would drop the rest of the capture without a word)."""
+    n_frames, frame_time, first = _motion_header(lines, i, path)
+    numbers = [k + 1 for k in range(first, len(lines)) if lines[k].strip()]
+    rows = [lines[k - 1] for k in numbers]
+    if len(rows) > n_frames:
+        raise file_error(path, f"MOTION: the header says 'Frames: {n_frames}' but {len(rows)} frame rows follow; "
+                               f"correct the Frames line (to {len(rows)} to import them all) or cut the extra rows")
     try:
-        data = np.array([[float(v) for v in ln.split()] for ln in lines[i:i + n_frames] if ln.strip()], float)
+        data = np.array([[float(v) for v in ln.split()] for ln in rows], float)
     except ValueError:
         raise file_error(path, "MOTION: non-numeric value in the frame data") from None
     if data.ndim != 2 or data.shape != (n_frames, n_ch):
         got = data.shape if data.ndim == 2 else (len(data),)
         raise file_error(path, f"MOTION: expected {n_frames} frames x {n_ch} channels, got {got[0]} rows"
                                f"{f' x {got[1]}' if len(got) > 1 else ''}")
-    if not np.isfinite(data).all():
-        raise file_error(path, "MOTION: non-finite values")
-    return data, frame_time
+    return data, frame_time, numbers
+
+
+def _check_values(data: np.ndarray, names: list[str], channels: list[tuple[str, ...]], line_numbers: list[int],
+                  path: Path) -> None:
+    """Refuse a non-finite or absurd frame value, naming its frame, line and channel."""
+    labels = [(n, c) for n, chans in zip(names, channels) for c in chans]
+    limit = np.array([MAX_POSITION_UNITS if c[1:].lower() == "position" else MAX_ANGLE_DEG for _, c in labels])
+    bad = ~(np.abs(data) <= limit)  # NaN compares False: bad too
+    if not bad.any():
+        return
+    t, k = (int(v) for v in np.argwhere(bad)[0])
+    (joint, ch), v = labels[k], data[t, k]
+    what = "a rotation in degrees" if ch[1:].lower() == "rotation" else "a position in file units"
+    why = "not a finite number" if not np.isfinite(v) else f"beyond +-{limit[k]:g} for {what}"
+    raise file_error(path, f"MOTION frame {t + 1} (line {line_numbers[t]}): {joint} {ch} = {v:g}: {why}"
+                           f"{f' ({int(bad.sum())} such values)' if bad.sum() > 1 else ''}")
 
 
 def read_bvh(path: str | Path) -> BvhClip:
@@ -224,7 +263,8 @@ def read_bvh(path: str | Path) -> BvhClip:
         raise file_error(path, f"not readable ({e})") from None
     h = _Hierarchy(path)
     i = h.read(lines)
-    data, frame_time = _read_motion(lines, i, sum(len(c) for c in h.channels), path)
+    data, frame_time, numbers = _read_motion(lines, i, sum(len(c) for c in h.channels), path)
+    _check_values(data, h.names, h.channels, numbers, path)
     return BvhClip(tuple(h.names), tuple(h.parents), np.asarray(h.offsets), tuple(h.channels), data, frame_time,
                    str(path))
 

@@ -635,6 +635,15 @@ def save_motion(path: str | Path, motion: Motion) -> Path:
     return path
 
 
+def is_motion_file(path: str | Path) -> bool:
+    """True when ``path`` is a motion ``.npz`` that rangebench wrote (its ``format`` field)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return "format" in z.files and _scalar_str(z["format"]) == MOTION_FORMAT
+    except Exception:  # not a zip, a pickle, a plain .npy: not ours
+        return False
+
+
 def _get(d, *names):
     for n in names:
         if n in d:

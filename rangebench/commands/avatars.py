@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from rangebench.commands._common import JSON_OPTION, emit, out_console
-from rangebench.errors import RangebenchError
+from rangebench.errors import RangebenchError, file_error
 
 sub = typer.Typer(help="Characters: the ten intent motions, body previews, person cutouts.", no_args_is_help=True)
 
@@ -52,9 +52,11 @@ def import_cmd(
                                                      "(default: from the file name, else unlabelled)."),
     fps: float = typer.Option(30.0, "--fps", help="Output frame rate."),
     keep_tpose: bool = typer.Option(False, "--keep-tpose", help="Keep a leading T-pose (skipped by default)."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing --out file that is not a rangebench motion."),
     as_json: bool = JSON_OPTION,
 ):
-    """Retarget a BVH clip onto the SMPL-X skeleton and write it as a rangebench motion .npz."""
+    """Retarget a BVH clip onto the SMPL-X skeleton and write it as a rangebench motion .npz
+    (--out: a .npz name, or an existing folder for <clip>.npz in it)."""
     from rangebench.bodies.bvh import import_bvh
     from rangebench.bodies.library import _stem, intent_from_name
     from rangebench.bodies.motions import save_motion
@@ -64,6 +66,7 @@ def import_cmd(
         raise RangebenchError(f"--intent: unknown intent {intent!r}; expected one of: {', '.join(CLASSES)}")
     if not fps > 0:
         raise RangebenchError(f"--fps: expected > 0, got {fps}")
+    out = motion_out_path(out, Path(_stem(bvh) + ".npz"), force=force)
     label = intent or intent_from_name(_stem(bvh))
     motion, report = import_bvh(bvh, intent=label, fps=fps, skip_tpose=not keep_tpose)
     save_motion(out, motion)
@@ -74,6 +77,35 @@ def import_cmd(
                           f"intent {r['intent']!r}; from {r['source_frames']} frames at {r['source_fps']:.0f} fps, "
                           f"units {r['units']}, up {r['up_axis']}, {r['skipped_tpose_frames']} T-pose frames skipped")
     emit(report, as_json, text)
+
+
+def _first_existing(path: Path) -> Path:
+    while not path.exists() and path.parent != path:
+        path = path.parent
+    return path
+
+
+def motion_out_path(out: Path, default_name: Path, *, force: bool = False) -> Path:
+    """The file ``avatars import`` may write: ``out`` (a ``.npz`` name) or
+    ``out/<default_name>`` for an existing folder. Refused, before any work: another
+    suffix (``notes.txt``), a path under a file, and an existing file that is not a
+    rangebench motion (the command's own output), unless ``force``."""
+    from rangebench.bodies.motions import is_motion_file
+
+    if out.is_dir():
+        out = out / default_name
+    if out.suffix.lower() != ".npz":
+        raise RangebenchError(f"--out {out}: a motion is written as a .npz file; give a name ending in .npz "
+                              f"or an existing folder")
+    if out.is_dir():
+        raise file_error(out, "is a folder; give a .npz file name for --out")
+    above = _first_existing(out.parent)
+    if not above.is_dir():
+        raise file_error(above, "is an existing file, not a folder; choose another --out")
+    if out.exists() and not force and not is_motion_file(out):
+        raise file_error(out, "exists and is not a rangebench motion; refused to overwrite it (choose another --out, "
+                              "or pass --force to replace it)")
+    return out
 
 
 @sub.command("preview")
