@@ -112,6 +112,76 @@ def _detection_pt(d: Path) -> Path:
     return d / "det.pt"
 
 
+def _intent_model(d: Path, name: str, module, *, onnx_batch: int | None = None) -> Path:
+    """A real foreign intent model (the hands-up rule's sidecar): TorchScript, or ONNX
+    exported with a fixed batch of ``onnx_batch`` windows (no dynamic axes; 0: a free
+    batch axis)."""
+    import warnings
+
+    import torch
+
+    from tests.test_intent_byo import _sidecar
+
+    p = d / name
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if onnx_batch is None:
+            torch.jit.save(torch.jit.script(module), str(p))
+        else:
+            names = ("kpt_xy", "kpt_conf", "logits", "forecast")
+            n = onnx_batch or 2
+            torch.onnx.export(module, (torch.zeros(n, 60, 17, 2), torch.zeros(n, 60, 17)), str(p),
+                              input_names=list(names[:2]), output_names=list(names[2:]), dynamo=False,
+                              dynamic_axes={k: {0: "n"} for k in names} if onnx_batch == 0 else None)
+    _sidecar(p)
+    return p
+
+
+def _nan_module():
+    import torch
+
+    class NaNLogits(torch.nn.Module):
+        """Logits 0/0 = NaN for every window (a model broken by a bad export or training)."""
+
+        def forward(self, xy, conf):
+            z = xy.mean(dim=(1, 2, 3))[:, None] * 0.0
+            return torch.cat([z, z], 1) / 0.0, xy[:, -1:].repeat(1, 30, 1, 1)
+
+    return NaNLogits()
+
+
+def _hands_up_module():
+    """tests/test_intent_byo's hands-up rule, each window on its own (that rule fills a
+    missing keypoint with the mean over the whole batch, so its answers depend on the
+    batch: this one's must not)."""
+    import torch
+
+    class HandsUpPerWindow(torch.nn.Module):
+        def forward(self, xy, conf):
+            y = torch.where(conf > 0, xy[..., 1], xy[..., 1].mean(dim=(1, 2), keepdim=True))
+            hip, sh, wr = y[:, :, 11:13].mean(-1), y[:, :, 5:7].mean(-1), y[:, :, 9:11].mean(-1)
+            s = ((hip - wr) / (hip - sh + 1e-6)).mean(1) - 1.0  # > 0: wrists above the shoulders
+            return torch.stack([4 * s, -4 * s], dim=1), xy[:, -1:].repeat(1, 30, 1, 1)
+
+    return HandsUpPerWindow()
+
+
+def _nan_checkpoint(d: Path) -> Path:
+    """The shipped rangebench intent checkpoint with one weight tensor set to NaN."""
+    import torch
+
+    from rangebench.intent.classifier import DEFAULT_CHECKPOINT
+
+    ckpt = torch.load(DEFAULT_CHECKPOINT, map_location="cpu", weights_only=True)
+    name = next(k for k, v in ckpt["state_dict"].items() if v.is_floating_point())
+    ckpt["state_dict"][name] = torch.full_like(ckpt["state_dict"][name], float("nan"))
+    torch.save(ckpt, d / "nan-ckpt.pt")
+    return d / "nan-ckpt.pt"
+
+
+INTENT_EVAL = ["--n-motions", "2", "--views", "2", "--keypoints", "fk"]
+
+
 def _foreign_npz(path: Path) -> Path:
     """A user's own .npz (not a rangebench motion)."""
     import numpy as np
@@ -176,6 +246,11 @@ class Case:
     code: int = 1
     needs_run: bool = False
     env: Callable | None = None  # (tmp_dir) -> extra environment of the command
+    progress: bool = False  # the command reports progress on stderr before it fails (those lines are dropped)
+
+
+# a line of rangebench.progress's plain reporter: "<stage>: 3/40 frames (7%)..." or "<stage>: done ..."
+PROGRESS_LINE = re.compile(r"^[^:]+(\([^)]*\))?: (\d+/\d+ |done )")
 
 
 def _run_with(run: Path, name: str, data) -> Path:
@@ -322,6 +397,15 @@ CASES = [
     Case("import-frames-header-short", lambda d, r: ["avatars", "import", _bvh(d, frames=5), "--out", d / "m.npz"],
          r"clip\.bvh: MOTION: the header says 'Frames: 5' but 20 frame rows follow; correct the Frames line \(to 20 "
          r"to import them all\) or cut the extra rows"),
+    # --- issue 24: intent models
+    Case("intent-model-nan", lambda d, r: ["intent", "eval", _intent_model(d, "nan.pt", _nan_module()), *INTENT_EVAL,
+                                           "--out", d / "ie"],
+         r"nan\.pt: the intent model 'hands-up' gave non-finite logits \(\d+ of \d+ values NaN or inf\); its outputs "
+         r"cannot be scored", progress=True),
+    Case("intent-checkpoint-nan-weights", lambda d, r: ["intent", "eval", _nan_checkpoint(d), *INTENT_EVAL,
+                                                        "--out", d / "ie"],
+         r"nan-ckpt\.pt: the intent model '\S+' gave non-finite logits \(\d+ of \d+ values NaN or inf\)",
+         progress=True),
     Case("model-not-a-model", lambda d, r: ["eval", "--run", r, "--model", _write(d / "m.pt", b"not a model"),
                                             "--backend", "torch"],
          r"m\.pt", needs_run=True),
@@ -338,7 +422,7 @@ def test_catalogue_case(case: Case, tmp_path, request):
     before = snapshot(tmp_path)
     r = run_cli(*args, timeout=300, env=case.env(tmp_path) if case.env else None)
     assert r.returncode == case.code, r.stderr
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not (case.progress and PROGRESS_LINE.match(ln))]
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith("error: ") and re.search(case.message, lines[0]), lines[0]
     assert "Traceback" not in r.stderr and r.stdout == ""
@@ -365,6 +449,23 @@ def test_import_into_a_folder_writes_the_clip_npz_there(tmp_path):
     r = run_cli("avatars", "import", bvh, "--out", foreign, "--force", timeout=300)
     assert r.returncode == 0, r.stderr
     assert is_motion_file(foreign) and sorted(p.name for p in (tmp_path / "into").iterdir()) == ["clip.npz"]
+
+
+def test_onnx_intent_model_with_a_fixed_batch_runs_window_by_window(tmp_path):
+    """An ONNX intent model exported with a fixed batch of 1 (an onnxruntime traceback
+    before) is run one window at a time and scores exactly as the same model with a
+    free batch axis; a fixed batch of 3 (windows padded to it) too."""
+    reports = {}
+    for batch in (0, 1, 3):  # 0: the same rule with its batch axis free
+        p = _intent_model(tmp_path, f"hands-b{batch}.onnx", _hands_up_module(), onnx_batch=batch)
+        r = run_cli("intent", "eval", p, *INTENT_EVAL, "--out", tmp_path / f"ie{batch}", "--json", timeout=300)
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+        reports[batch] = json.loads(r.stdout)
+    free = reports[0]
+    assert free["n_windows"] == 8 and free["per_class_recall"]["none"] == 1.0
+    for batch in (1, 3):
+        assert reports[batch]["by_level"] == free["by_level"], batch
+        assert reports[batch]["per_class_recall"] == free["per_class_recall"], batch
 
 
 def test_messages_are_listed_in_the_docs():

@@ -140,7 +140,12 @@ class IntentClassifier:
                 outs_f.append(fc.numpy())
         if not outs_l:
             return np.zeros((0, len(self.classes)), np.float32), np.zeros((0, self.horizon, 17, 2), np.float32)
-        return np.concatenate(outs_l) + self.logit_bias, np.concatenate(outs_f)
+        from rangebench.intent.external import check_finite
+
+        logits, fc = np.concatenate(outs_l) + self.logit_bias, np.concatenate(outs_f)
+        check_finite(logits, "logits", self.path or "intent model", self.model_name)
+        check_finite(fc, "forecast", self.path or "intent model", self.model_name)
+        return logits, fc
 
     def _check_windows(self, kpt_xy_px, kpt_conf) -> tuple[np.ndarray, np.ndarray]:
         xy = np.asarray(kpt_xy_px, dtype=np.float64)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import importlib
 import json
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -87,7 +88,13 @@ class ExternalClassifier:
             if fc is None or fc.shape != (len(xy), self.horizon, 17, 2):
                 raise RangebenchError(f"{self.path}: declared a forecast of {self.horizon} frames, got "
                                       f"{None if fc is None else fc.shape}")
+        self._check_finite(logits, "logits")
+        if self.has_forecast:
+            self._check_finite(fc, "forecast")
         return logits, (fc if self.has_forecast else None)
+
+    def _check_finite(self, values: np.ndarray, what: str) -> None:
+        check_finite(values, what, self.path, self.model_name)
 
     def _inputs(self, kpt_xy_px, kpt_conf):
         xy = np.asarray(kpt_xy_px, np.float64)
@@ -126,6 +133,15 @@ class ExternalClassifier:
         return np.stack(preds, axis=1), np.stack(probs, axis=1)
 
 
+def check_finite(values: np.ndarray, what: str, path, name: str) -> None:
+    """Refuse NaN or inf outputs of an intent model: they would score every window as
+    one class with full confidence (argmax of NaN is class 0, its rollout agrees: c10 1)."""
+    bad = ~np.isfinite(values)
+    if bad.any():
+        raise RangebenchError(f"{path}: the intent model {name!r} gave non-finite {what} "
+                              f"({int(bad.sum())} of {values.size} values NaN or inf); its outputs cannot be scored")
+
+
 def _sidecar(path: Path) -> dict:
     for cand in (path.with_suffix(".json"), path.with_name(path.name + ".json")):
         if cand.is_file():
@@ -161,11 +177,43 @@ def load_onnx(path: Path) -> ExternalClassifier:
     ins = [i.name for i in sess.get_inputs()]
     if len(ins) != 2:
         raise file_error(path, f"expected 2 inputs (keypoints, confidences), the model has {len(ins)}: {ins}")
+    batch = fixed_batch(sess)
+
+    def run(xy, conf):
+        try:
+            return sess.run(None, {ins[0]: xy, ins[1]: conf})
+        except Exception as e:  # onnxruntime's own error types: a shape the graph does not take, ...
+            raise file_error(path, f"onnxruntime could not run the model on keypoints {xy.shape}: "
+                                   f"{' '.join(str(e).split())[:300]}") from None
 
     def predict(xy, conf):
-        return tuple(sess.run(None, {ins[0]: xy, ins[1]: conf}))
+        if batch is None or len(xy) == batch:
+            return tuple(run(xy, conf))
+        return _in_batches(run, xy, conf, batch)
 
     return _from_sidecar(predict, path, "onnx", side)
+
+
+def fixed_batch(sess) -> int | None:
+    """The batch size an ONNX graph was exported with (``torch.onnx.export`` without
+    ``dynamic_axes`` fixes it, often at 1), or None where the batch axis is free."""
+    dims = [i.shape[0] if i.shape else None for i in sess.get_inputs()]
+    fixed = [d for d in dims if isinstance(d, int) and d > 0]
+    return fixed[0] if fixed else None
+
+
+def _in_batches(run, xy: np.ndarray, conf: np.ndarray, batch: int) -> tuple:
+    """Outputs of ``run`` over ``batch`` windows at a time (the last batch padded with
+    copies of the last window, their outputs dropped), concatenated."""
+    outs = []
+    for k in range(0, len(xy), batch):
+        a, b = xy[k:k + batch], conf[k:k + batch]
+        n = len(a)
+        if n < batch:
+            a = np.concatenate([a, np.repeat(a[-1:], batch - n, axis=0)])
+            b = np.concatenate([b, np.repeat(b[-1:], batch - n, axis=0)])
+        outs.append([np.asarray(o)[:n] for o in run(a, b)])
+    return tuple(np.concatenate(parts) for parts in zip(*outs))
 
 
 def load_torchscript(path: Path) -> ExternalClassifier:
@@ -174,13 +222,19 @@ def load_torchscript(path: Path) -> ExternalClassifier:
 
     side = _sidecar(path)
     try:
-        mod = torch.jit.load(str(path), map_location="cpu").eval()
+        with warnings.catch_warnings():  # torch's deprecation notice of jit.load: the library prints nothing
+            warnings.simplefilter("ignore", FutureWarning)
+            mod = torch.jit.load(str(path), map_location="cpu").eval()
     except Exception as e:  # torch raises many types for bad archives
         raise file_error(path, f"not a loadable TorchScript model ({type(e).__name__})") from None
 
     def predict(xy, conf):
-        with torch.inference_mode():
-            out = mod(torch.from_numpy(xy), torch.from_numpy(conf))
+        try:
+            with torch.inference_mode():
+                out = mod(torch.from_numpy(xy), torch.from_numpy(conf))
+        except RuntimeError as e:  # TorchScript's errors on inputs the model does not take
+            raise file_error(path, f"TorchScript could not run the model on keypoints {xy.shape}: "
+                                   f"{' '.join(str(e).split())[-300:]}") from None
         if isinstance(out, (tuple, list)):
             return tuple(o.numpy() for o in out)
         return out.numpy()
