@@ -182,6 +182,18 @@ def _nan_checkpoint(d: Path) -> Path:
 INTENT_EVAL = ["--n-motions", "2", "--views", "2", "--keypoints", "fk"]
 
 
+def _locked(folder: Path, pid: int | None = None) -> Path:
+    """``folder`` with the run-folder lock of a live process (this test's), as another
+    `place` or `eval` writing it would hold."""
+    import socket
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / ".lock").write_text(json.dumps({"pid": pid or os.getpid(), "host": socket.gethostname(),
+                                              "command": "place", "argv": "rangebench place --out x",
+                                              "since": "2026-12-22 02:00:00 UTC"}))
+    return folder
+
+
 def _foreign_npz(path: Path) -> Path:
     """A user's own .npz (not a rangebench motion)."""
     import numpy as np
@@ -406,6 +418,13 @@ CASES = [
                                                         "--out", d / "ie"],
          r"nan-ckpt\.pt: the intent model '\S+' gave non-finite logits \(\d+ of \d+ values NaN or inf\)",
          progress=True),
+    # --- issue 24: run folders
+    Case("place-out-locked", lambda d, r: ["place", "--scene", "park", "--sequences", "1", "--size", "384x216",
+                                           "--out", _locked(d / "out")],
+         r"out: in use by another rangebench place \(pid \d+, since 2026-12-22 02:00:00 UTC: rangebench place --out x\); "
+         r"one writer at a time: wait for it to finish, or delete \S+/out/\.lock if that process is gone"),
+    Case("eval-run-locked", lambda d, r: ["eval", "--run", _locked(r)],
+         r"run: in use by another rangebench place \(pid \d+, since", needs_run=True),
     Case("model-not-a-model", lambda d, r: ["eval", "--run", r, "--model", _write(d / "m.pt", b"not a model"),
                                             "--backend", "torch"],
          r"m\.pt", needs_run=True),
@@ -466,6 +485,122 @@ def test_onnx_intent_model_with_a_fixed_batch_runs_window_by_window(tmp_path):
     for batch in (1, 3):
         assert reports[batch]["by_level"] == free["by_level"], batch
         assert reports[batch]["per_class_recall"] == free["per_class_recall"], batch
+
+
+def test_resumed_adaptive_eval_describes_every_frame_in_its_tiling_summary(tmp_path, monkeypatch):
+    """An adaptive eval killed after its first unit of frames and resumed: metrics.json's
+    ``tiling`` counts all 6 evaluated frames (it said 4, the resumed units only) and
+    equals an undisturbed eval's, first layout (frame 0) included."""
+    from rangebench.detect import DetectorConfig, TileConfig
+    from rangebench.detect.adaptive import AdaptiveConfig
+    from rangebench.evaluate import pipeline, shard
+
+    monkeypatch.setattr(shard, "SWEEP_UNIT_FRAMES", 2)
+    build_run(tmp_path / "ref", n_frames=6)
+    shutil.copytree(tmp_path / "ref", tmp_path / "run")
+    opts = lambda run: pipeline.EvalOptions(run=run, bins=BINS, tiles=TileConfig(full_frame=False),  # noqa: E731
+                                            detector=DetectorConfig(backend="torch"), tiling=AdaptiveConfig(),
+                                            rerun=False, progress=False, intent=False)
+    want = pipeline.run_eval(opts(tmp_path / "ref"))["tiling"]
+    real_save = shard.save_detections
+
+    def save_then_die(path, dets):
+        real_save(path, dets)
+        raise KeyboardInterrupt  # killed right after the first unit reached the disk
+
+    monkeypatch.setattr(shard, "save_detections", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        pipeline.run_eval(opts(tmp_path / "run"))
+    monkeypatch.setattr(shard, "save_detections", real_save)
+    shard._tilers.clear()  # a new process: no layouts of the killed one
+    pipeline.run_eval(opts(tmp_path / "run"))
+    got = json.loads((tmp_path / "run" / "metrics.json").read_text())["tiling"]
+    assert want["mode"] == "adaptive" and want["frames_adaptive"] == 6 and want["first_layout"]["frame"] == 0
+    assert got == json.loads(json.dumps(want))
+
+
+def test_second_eval_on_a_run_folder_names_the_first(evaluated_run, tmp_path):
+    """Two evals on one run folder (the second crashed with FileNotFoundError
+    .eval_staging/run.rrd.partial): the second is refused in one line naming the first's
+    pid and command; the first finishes as if alone, and leaves no lock behind."""
+    import subprocess
+    import time
+
+    run = tmp_path / "run"
+    shutil.copytree(evaluated_run, run)
+    first = subprocess.Popen([sys.executable, "-m", "rangebench.commands.cli", "eval", "--run", str(run), "--bins",
+                              BINS, "--no-full-frame", "--no-rerun", "--no-cache", "--json"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while not (run / ".lock").exists() and first.poll() is None and time.time() - t0 < 120:
+            time.sleep(0.05)
+        assert (run / ".lock").exists(), "the first eval never took the lock"
+        r = run_cli("eval", "--run", run, "--bins", BINS, "--no-full-frame", "--no-rerun", "--json", timeout=300)
+    finally:
+        out, err = first.communicate(timeout=300)
+    assert first.returncode == 0, err
+    assert r.returncode == 1 and r.stdout == "" and "Traceback" not in r.stderr, r.stderr
+    line = r.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"error: {run}: in use by another rangebench eval (pid {first.pid}, since ")
+    assert "--no-cache" in line and line.endswith(f"delete {run / '.lock'} if that process is gone")
+    doc = json.loads(out)
+    assert not (run / ".lock").exists() and doc["n_frames_evaluated"] == 3 and doc["detections_cached"] is False
+
+
+def test_a_stale_lock_of_a_dead_process_is_taken_over(evaluated_run, tmp_path):
+    """A lock left by a killed writer (its pid is gone) does not block the next eval."""
+    import subprocess
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    run = _locked(tmp_path / "run", pid=dead.pid)
+    shutil.copytree(evaluated_run, run, dirs_exist_ok=True)
+    r = run_cli("eval", "--run", run, "--bins", BINS, "--no-full-frame", "--no-rerun", "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["n_frames_evaluated"] == 3 and doc["detections_cached"] is True and not (run / ".lock").exists()
+
+
+@pytest.fixture
+def read_only_copy(evaluated_run, tmp_path):
+    """A copy of the evaluated run in a folder this process cannot write: a read-only
+    tmpfs as root (root writes through permission bits), else a chmod."""
+    import subprocess
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    mounted = os.geteuid() == 0 and shutil.which("mount") is not None
+    if mounted:
+        if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64m", "tmpfs", str(ro)]).returncode != 0:
+            pytest.skip("cannot mount a tmpfs here")
+    shutil.copytree(evaluated_run, ro / "run")
+    if mounted:
+        subprocess.run(["mount", "-o", "remount,ro", str(ro)], check=True)
+    else:
+        for p in [ro / "run", *(ro / "run").rglob("*")]:
+            p.chmod(p.stat().st_mode & ~0o222)
+    yield ro / "run"
+    if mounted:
+        subprocess.run(["umount", str(ro)], check=False)
+    else:
+        for p in [ro / "run", *(ro / "run").rglob("*")]:
+            p.chmod(p.stat().st_mode | 0o200)
+
+
+def test_read_only_run_folder_is_one_line(read_only_copy):
+    """eval on a run folder it cannot write (an OSError traceback before): one line naming
+    the folder, before any work; nothing in it changed."""
+    run = read_only_copy
+    before = snapshot(run)
+    r = run_cli("eval", "--run", run, "--bins", BINS, "--no-full-frame", "--no-rerun", "--no-cache", timeout=300)
+    assert r.returncode == 1 and r.stdout == "" and "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert re.fullmatch(rf"error: {re.escape(str(run))}: run folder is not writable \((Read-only file system|"
+                        rf"Permission denied)\); eval writes its outputs there: make it writable or copy the run "
+                        rf"to a folder you can write", lines[0]), lines[0]
+    assert snapshot(run) == before
 
 
 def test_messages_are_listed_in_the_docs():

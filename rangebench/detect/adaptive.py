@@ -379,7 +379,7 @@ class AdaptiveTiler:
             return uniform_layout(*size, self.tile_cfg, self.imgsz, note="no camera pose: uniform grid")
         lay = adaptive_layout(self.camera, pose, self.band, self.cfg, self.tile_cfg, self.imgsz)
         self.n_adaptive += 1
-        if not self.first:
+        if not self.first or frame_index < self.first["frame"]:  # the first frame, in whatever order laid out
             self.first = dict(lay.summary(), frame=int(frame_index))
         return lay
 

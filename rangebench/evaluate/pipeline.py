@@ -366,7 +366,15 @@ def run_eval(opts: EvalOptions) -> dict:
     """Evaluate one run folder; returns the result that ``--json`` prints.
 
     Cached-or-swept detections -> the protocol's tracker -> its per-character rows ->
-    intent -> distance bins -> outputs."""
+    intent -> distance bins -> outputs. The run folder's lock (``runfolder.lock``) is held
+    throughout: a second writer is one line naming this one."""
+    from rangebench.runfolder.lock import run_lock
+
+    with run_lock(opts.run, "eval"):
+        return _run_eval(opts)
+
+
+def _run_eval(opts: EvalOptions) -> dict:
     from rangebench.detect import DetectorConfig, TileConfig
 
     clock = _Clock()
@@ -593,12 +601,13 @@ def _write_manifest(out: Path, opts, key, tracker, intent_note, cached, det_cfg,
 def _tiling_summary(tiler, frames: list[int]) -> dict:
     """``{"mode": "uniform"}``, or the adaptive tiler's summary (goal, band, layouts of
     the evaluated frames: tiles per frame, fallbacks, the first frame's bands and
-    skipped rows); with cached detections the layouts are recomputed (deterministic)."""
+    skipped rows). Every evaluated frame is counted: the layouts this process did not
+    compute (cached detections, units swept before a resume or by other workers) are
+    recomputed (deterministic; the tiler computes each frame once)."""
     if tiler is None:
         return {"mode": "uniform"}
-    if tiler.n_adaptive + tiler.n_fallback == 0:
-        for f in frames:
-            tiler.layout(f)
+    for f in frames:
+        tiler.layout(f)
     return dict(tiler.summary(), mode="adaptive")
 
 

@@ -117,23 +117,36 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
     the jobs as units of work (``place.shard``), with the same result.
     """
     t0 = time.perf_counter()
-    if out_dir:  # a folder that cannot be resumed is refused before footage is rendered
-        _check_resumable(Path(out_dir), cfg)
+    scfg = None
     if scene is None:
-        from rangebench.scenes import load_scene_config, open_scene
+        from rangebench.scenes import load_scene_config
 
         scfg = load_scene_config(cfg.scene)
+    folder = _resolve_folder(cfg, scfg.name if scene is None else scene.name, out_dir)
+    _check_resumable(folder, cfg)  # a folder that cannot be resumed is refused before footage is rendered
+    done = _finished_summary(folder, cfg)
+    if done is not None:
+        log.info("%s: already complete", folder)
+        return done
+    from rangebench.runfolder.lock import run_lock
+
+    with run_lock(folder, "place", create=True):
+        return _place_locked(cfg, folder, t0, scfg, scene, protocol, cutouts, workers, show_progress,
+                             on_sequence_done, debug)
+
+
+def _place_locked(cfg: PlaceConfig, folder: Path, t0: float, scfg, scene, protocol, cutouts, workers,
+                  show_progress: bool, on_sequence_done, debug) -> dict:
+    """``run_place`` once the folder's checks passed and its lock is held: footage, plan, jobs."""
+    if scene is None:
+        from rangebench.scenes import open_scene
+
         protocol = protocol or protocols.for_scene(scfg)
         scene = open_scene(scfg, size=cfg.size, frames=protocol.scene_frames(cfg, scfg), progress=show_progress,
                            workers=workers)
     protocol = protocol or protocols.for_scene(getattr(scene, "config", None))
     timings = {"scene_s": round(time.perf_counter() - t0, 3)}
-    folder = _resolve_folder(cfg, scene.name, out_dir)
-    _check_resumable(folder, cfg)
-    done = _finished_summary(folder, cfg)
-    if done is not None:
-        log.info("%s: already complete", folder)
-        return done
+    _check_resumable(folder, cfg)  # the lock holder before us may have changed it
     if cutouts is None:
         cutouts = available_cutouts(kind=cfg.cutout_source)
         if cfg.cutouts and not cutouts:
