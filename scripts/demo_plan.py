@@ -12,13 +12,21 @@ Takes the arguments demo.sh passes to `rangebench place` (--scene, --sequences, 
   cores: a range between all stages overlapping (cpu / cores) and none (cpu).
 
     .venv/bin/python scripts/demo_plan.py --sequences 1
+
+The run folder is named by the options (``run_folder``): ``runs/park_seed0`` for the
+defaults, ``runs/park_seed0_seq1`` for ``--sequences 1``; when that folder holds a run
+of other options the next free one (``_2``, ``_3``, ...), so a demo never ends, after
+rendering, on "holds a finished run with other options". ``--run-folder`` prints only
+that folder (demo.sh passes it to place and eval as ``--out`` / ``--run``).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
 
 # CPU seconds per frame (process time, all threads: independent of other users' load)
 # at 3840x2160 with 10 characters, from the lead's `place --sequences 2` run of the park
@@ -37,6 +45,61 @@ def _parse(argv=None):
     ap.add_argument("--characters", type=int, default=10)
     args, _ = ap.parse_known_args(argv)
     return args
+
+
+DEFAULT_CHARACTERS = 10
+
+
+def place_options(place_args: list[str]) -> dict | None:
+    """`rangebench place`'s options for demo.sh's arguments, parsed as place parses them
+    (None when place would refuse them: it then says why itself)."""
+    import typer
+
+    from rangebench.commands.cli import app
+
+    cmd = typer.main.get_command(app).commands["place"]
+    try:
+        return dict(cmd.make_context("place", ["--scene", "park", *place_args]).params)
+    except Exception:  # click's usage errors: place gives the one line
+        return None
+
+
+def _name_suffix(params: dict) -> str:
+    """The options that change the run but not place's default folder name, as a suffix."""
+    parts = [f"seq{params['sequences']}" if params.get("sequences") is not None else "",
+             f"len{params['sequence_length']}" if params.get("sequence_length") is not None else "",
+             f"c{params['characters']}" if params.get("characters", DEFAULT_CHARACTERS) != DEFAULT_CHARACTERS else ""]
+    return "".join(f"_{p}" for p in parts if p)
+
+
+def run_folder(place_args: list[str]) -> tuple[Path | None, str]:
+    """demo.sh's run folder and why: ``--out`` as given; else place's default name
+    (``runs/<scene>_seed<S>[_WxH]``) with ``_seq<N>``, ``_len<L>``, ``_c<K>`` for the
+    options given, or the next free one (``_2``, ...) when that holds a run of other
+    options. (None, why) when the options do not parse or the scene does not load
+    (place then says why, before any work)."""
+    from rangebench.commands.place import place_config
+    from rangebench.errors import RangebenchError
+    from rangebench.place.run import folder_takes
+    from rangebench.runio import runs_root
+    from rangebench.scenes import load_scene_config
+
+    params = place_options(place_args)
+    if params is None:
+        return None, "place refuses the options"
+    if params.get("out"):
+        return Path(params["out"]), "as given (--out)"
+    try:
+        cfg = place_config(**params)
+        base = runs_root() / (cfg.default_run_name(load_scene_config(cfg.scene).name) + _name_suffix(params))
+    except RangebenchError as e:
+        return None, str(e)
+    for k in range(1, 1000):
+        folder = base if k == 1 else base.with_name(f"{base.name}_{k}")
+        if folder_takes(folder, cfg):
+            return folder, ("named by its options" if k == 1 else
+                            f"{base} holds another run (other options): the next free folder")
+    return None, f"{base}_2 .. _999 all hold other runs"
 
 
 def sweep_seconds_per_frame(width_px: int, height_px: int, budget_s: float = 2.0) -> dict:
@@ -72,6 +135,13 @@ def _span(lo: float, hi: float) -> str:
 
 
 def main(argv=None) -> None:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["--run-folder"]:
+        folder, _ = run_folder(argv[1:])
+        print(folder or "")
+        return
+    folder, why = run_folder(argv)
+    where = f"run folder: {folder} ({why})" if folder else f"run folder: none ({why})"
     args = _parse(argv)
     from rangebench.commands._common import parse_size
     from rangebench.scenes import load_scene_config
@@ -80,7 +150,7 @@ def main(argv=None) -> None:
     scfg = load_scene_config(args.scene)
     if scfg.kind != "procedural" or scfg.procedural is None or "resort" in scfg.name:
         print(f"demo: rangebench place --scene {args.scene} ..., then rangebench eval --bins 10m "
-              "(no time estimate for this scene)")
+              f"(no time estimate for this scene); {where}")
         return
     L = args.sequence_length or scfg.sequence_length
     size = parse_size(args.size) if args.size else (scfg.camera.width_px, scfg.camera.height_px)
@@ -113,6 +183,7 @@ def main(argv=None) -> None:
                  f"{sw['backend']}: {s_idle:.2f} s per frame on idle cores, {sw['s_per_frame']:.2f} s now), match, "
                  f"bin by distance, intent, figure.png, run.rrd  ~{_span(s_idle * n, sw['s_per_frame'] * n)}")
     print("demo.sh will:")
+    print(f"  {where}")
     print("\n".join(steps))
     print(f"estimated total: {_span(lo, hi)} on this machine ({os.cpu_count()} CPUs). The sweep was timed here "
           f"({sw['frames_timed']} frame(s) after a warm-up; {calib_s:.0f} s with the model load); render and "

@@ -194,6 +194,13 @@ def _locked(folder: Path, pid: int | None = None) -> Path:
     return folder
 
 
+def _place_over_another_run(d: Path) -> list:
+    """`place` into its default folder (no --out), which holds a finished run of other
+    options: refused before the footage is rendered (RANGEBENCH_FOOTAGE stays empty)."""
+    _write(d / "runs" / "park_seed0_384x216" / "manifest.json", json.dumps({"config_fingerprint": "0ther"}))
+    return ["place", "--scene", "park", "--sequences", "1", "--size", "384x216"]
+
+
 def _foreign_npz(path: Path) -> Path:
     """A user's own .npz (not a rangebench motion)."""
     import numpy as np
@@ -425,6 +432,10 @@ CASES = [
          r"one writer at a time: wait for it to finish, or delete \S+/out/\.lock if that process is gone"),
     Case("eval-run-locked", lambda d, r: ["eval", "--run", _locked(r)],
          r"run: in use by another rangebench place \(pid \d+, since", needs_run=True),
+    # --- issue 24: order of checks
+    Case("place-default-folder-other-options", lambda d, r: _place_over_another_run(d),
+         r"runs/park_seed0_384x216: holds a finished run with other options; choose another --out or delete the folder",
+         env=lambda d: {"RANGEBENCH_RUNS": str(d / "runs"), "RANGEBENCH_FOOTAGE": str(d / "foot")}),
     Case("model-not-a-model", lambda d, r: ["eval", "--run", r, "--model", _write(d / "m.pt", b"not a model"),
                                             "--backend", "torch"],
          r"m\.pt", needs_run=True),
@@ -601,6 +612,50 @@ def test_read_only_run_folder_is_one_line(read_only_copy):
                         rf"Permission denied)\); eval writes its outputs there: make it writable or copy the run "
                         rf"to a folder you can write", lines[0]), lines[0]
     assert snapshot(run) == before
+
+
+def test_demo_run_folder_is_named_by_its_options(tmp_path, monkeypatch):
+    """demo.sh's run folder (scripts/demo_plan.py): named by its options, the next free one
+    when that holds a run of other options, the same one for the same options (it
+    resumes or is a no-op), --out as given; and the plan says which, before any work."""
+    import importlib
+
+    from rangebench.commands.place import place_config
+    from rangebench.env import PROJECT_ROOT
+
+    monkeypatch.setenv("RANGEBENCH_RUNS", str(tmp_path / "runs"))
+    monkeypatch.syspath_prepend(str(PROJECT_ROOT / "scripts"))
+    demo = importlib.import_module("demo_plan")
+    runs = tmp_path / "runs"
+    assert demo.run_folder([]) == (runs / "park_seed0", "named by its options")
+    assert demo.run_folder(["--sequences", "1"])[0] == runs / "park_seed0_seq1"
+    assert demo.run_folder(["--sequences", "2", "--sequence-length", "30", "--characters", "4", "--size",
+                            "640x360"])[0] == runs / "park_seed0_640x360_seq2_len30_c4"
+    assert demo.run_folder(["--out", str(tmp_path / "mine")]) == (tmp_path / "mine", "as given (--out)")
+    assert demo.run_folder(["--sequences", "many"]) == (None, "place refuses the options")
+    # the earlier demo's finished run of other options is kept: the next free folder
+    _write(runs / "park_seed0_seq1" / "manifest.json", json.dumps({"config_fingerprint": "0ther"}))
+    assert demo.run_folder(["--sequences", "1"]) == (
+        runs / "park_seed0_seq1_2", f"{runs / 'park_seed0_seq1'} holds another run (other options): the next free folder")
+    # a run of the same options is that folder (place resumes it, or finds it complete)
+    same = place_config(**demo.place_options(["--sequences", "1"])).fingerprint()
+    _write(runs / "park_seed0_seq1" / "manifest.json", json.dumps({"config_fingerprint": same}))
+    assert demo.run_folder(["--sequences", "1"])[0] == runs / "park_seed0_seq1"
+    monkeypatch.setattr(demo, "sweep_seconds_per_frame", lambda w, h: {  # the plan, without timing a sweep
+        "s_per_frame": 1.0, "cpu_s_per_frame": 1.0, "frames_timed": 1, "tiles": 6, "full_frame": True,
+        "backend": "openvino"})
+    _write(runs / "park_seed0_seq1" / "manifest.json", json.dumps({"config_fingerprint": "0ther"}))
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        demo.main(["--sequences", "1", "--size", "384x216"])
+    assert f"  run folder: {runs / 'park_seed0_384x216_seq1'} (named by its options)" in buf.getvalue()
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        demo.main(["--run-folder", "--sequences", "1"])
+    assert buf.getvalue() == f"{runs / 'park_seed0_seq1_2'}\n"
 
 
 def test_messages_are_listed_in_the_docs():

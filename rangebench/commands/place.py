@@ -41,6 +41,19 @@ def parse_range(text: str) -> tuple[float, float]:
     return lo, hi
 
 
+def place_config(*, scene, seed, sequences, characters, cutouts, cutout_source, body, size, sequence_length, intents,
+                 seconds, motions, with_none, range_m, **_):
+    """The ``PlaceConfig`` of `rangebench place`'s options (by their parameter names;
+    others are ignored), as the command builds it (``scripts/demo_plan.py`` too)."""
+    from rangebench.place import PlaceConfig
+
+    return PlaceConfig(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
+                       cutout_source=cutout_source, body=body, size=parse_size(size) if size else None,
+                       sequence_length=sequence_length, resort_intents=intents, resort_seconds=seconds,
+                       motions=str(Path(motions).resolve()) if motions else None, with_none=with_none,
+                       range_m=parse_range(range_m) if range_m else None)
+
+
 def register(app: typer.Typer) -> None:
     @app.command("place")
     def _cmd(
@@ -68,14 +81,11 @@ def register(app: typer.Typer) -> None:
     ):
         """Place avatars and cutouts on a scene's footage (Park protocol; Resort for --scene resort)
         and write the composite clip, ground truth and Rerun recording to a run folder."""
-        from rangebench.place import PlaceConfig
         from rangebench.place.run import run_place
 
-        cfg = PlaceConfig(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
-                          cutout_source=cutout_source, body=body, size=parse_size(size) if size else None, sequence_length=sequence_length,
-                          resort_intents=intents, resort_seconds=seconds,
-                          motions=str(motions.resolve()) if motions else None, with_none=with_none,
-                          range_m=parse_range(range_m) if range_m else None)
+        cfg = place_config(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
+                           cutout_source=cutout_source, body=body, size=size, sequence_length=sequence_length,
+                           intents=intents, seconds=seconds, motions=motions, with_none=with_none, range_m=range_m)
         from rangebench.runio import disk_full_is_one_line, runs_root
 
         with disk_full_is_one_line(out or runs_root()):

@@ -91,6 +91,17 @@ def _check_resumable(folder: Path, cfg: PlaceConfig) -> None:
                                   f"or delete the folder")
 
 
+def folder_takes(folder: Path, cfg: PlaceConfig) -> bool:
+    """Whether `place` with ``cfg`` may write ``folder``: new, empty, its own unfinished
+    run (resumed) or its own finished one (a no-op); not a file, not a run of other
+    options, not a damaged one."""
+    try:
+        _check_resumable(folder, cfg)
+    except RangebenchError:
+        return False
+    return True
+
+
 def _finished_summary(folder: Path, cfg: PlaceConfig) -> dict | None:
     """The summary of a complete run of the same options in ``folder`` (a rerun is a no-op)."""
     m = folder / rf.MANIFEST
