@@ -125,7 +125,7 @@ def run_lock(folder: str | Path, command: str, *, create: bool = False) -> Itera
     if key in _held or not (create or folder.is_dir()):  # held by an outer block of this process, or no folder
         yield
         return
-    made = not folder.exists()
+    made = [d for d in (folder, *folder.parents) if not d.exists()]  # what mkdir makes, deepest first
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -137,5 +137,14 @@ def run_lock(folder: str | Path, command: str, *, create: bool = False) -> Itera
     finally:
         _held.discard(key)
         release(folder)
-        if made and folder.is_dir() and not any(folder.iterdir()):
-            folder.rmdir()
+        _remove_if_empty(made)
+
+
+def _remove_if_empty(folders: list[Path]) -> None:
+    """Remove the folders the lock made (deepest first) while they are still empty: a
+    writer that failed before writing anything leaves no folder behind."""
+    for d in folders:
+        with suppress(OSError):
+            if any(d.iterdir()):
+                return
+            d.rmdir()
