@@ -112,12 +112,128 @@ def _detection_pt(d: Path) -> Path:
     return d / "det.pt"
 
 
+def _intent_model(d: Path, name: str, module, *, onnx_batch: int | None = None) -> Path:
+    """A real foreign intent model (the hands-up rule's sidecar): TorchScript, or ONNX
+    exported with a fixed batch of ``onnx_batch`` windows (no dynamic axes; 0: a free
+    batch axis)."""
+    import warnings
+
+    import torch
+
+    from tests.test_intent_byo import _sidecar
+
+    p = d / name
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if onnx_batch is None:
+            torch.jit.save(torch.jit.script(module), str(p))
+        else:
+            names = ("kpt_xy", "kpt_conf", "logits", "forecast")
+            n = onnx_batch or 2
+            torch.onnx.export(module, (torch.zeros(n, 60, 17, 2), torch.zeros(n, 60, 17)), str(p),
+                              input_names=list(names[:2]), output_names=list(names[2:]), dynamo=False,
+                              dynamic_axes={k: {0: "n"} for k in names} if onnx_batch == 0 else None)
+    _sidecar(p)
+    return p
+
+
+def _nan_module():
+    import torch
+
+    class NaNLogits(torch.nn.Module):
+        """Logits 0/0 = NaN for every window (a model broken by a bad export or training)."""
+
+        def forward(self, xy, conf):
+            z = xy.mean(dim=(1, 2, 3))[:, None] * 0.0
+            return torch.cat([z, z], 1) / 0.0, xy[:, -1:].repeat(1, 30, 1, 1)
+
+    return NaNLogits()
+
+
+def _hands_up_module():
+    """tests/test_intent_byo's hands-up rule, each window on its own (that rule fills a
+    missing keypoint with the mean over the whole batch, so its answers depend on the
+    batch: this one's must not)."""
+    import torch
+
+    class HandsUpPerWindow(torch.nn.Module):
+        def forward(self, xy, conf):
+            y = torch.where(conf > 0, xy[..., 1], xy[..., 1].mean(dim=(1, 2), keepdim=True))
+            hip, sh, wr = y[:, :, 11:13].mean(-1), y[:, :, 5:7].mean(-1), y[:, :, 9:11].mean(-1)
+            s = ((hip - wr) / (hip - sh + 1e-6)).mean(1) - 1.0  # > 0: wrists above the shoulders
+            return torch.stack([4 * s, -4 * s], dim=1), xy[:, -1:].repeat(1, 30, 1, 1)
+
+    return HandsUpPerWindow()
+
+
+def _nan_checkpoint(d: Path) -> Path:
+    """The shipped rangebench intent checkpoint with one weight tensor set to NaN."""
+    import torch
+
+    from rangebench.intent.classifier import DEFAULT_CHECKPOINT
+
+    ckpt = torch.load(DEFAULT_CHECKPOINT, map_location="cpu", weights_only=True)
+    name = next(k for k, v in ckpt["state_dict"].items() if v.is_floating_point())
+    ckpt["state_dict"][name] = torch.full_like(ckpt["state_dict"][name], float("nan"))
+    torch.save(ckpt, d / "nan-ckpt.pt")
+    return d / "nan-ckpt.pt"
+
+
+INTENT_EVAL = ["--n-motions", "2", "--views", "2", "--keypoints", "fk"]
+
+
+def _locked(folder: Path, pid: int | None = None) -> Path:
+    """``folder`` with the run-folder lock of a live process (this test's), as another
+    `place` or `eval` writing it would hold."""
+    import socket
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / ".lock").write_text(json.dumps({"pid": pid or os.getpid(), "host": socket.gethostname(),
+                                              "command": "place", "argv": "rangebench place --out x",
+                                              "since": "2026-12-22 02:00:00 UTC"}))
+    return folder
+
+
+def _place_over_another_run(d: Path) -> list:
+    """`place` into its default folder (no --out), which holds a finished run of other
+    options: refused before the footage is rendered (RANGEBENCH_FOOTAGE stays empty)."""
+    _write(d / "runs" / "park_seed0_384x216" / "manifest.json", json.dumps({"config_fingerprint": "0ther"}))
+    return ["place", "--scene", "park", "--sequences", "1", "--size", "384x216"]
+
+
+def _foreign_npz(path: Path) -> Path:
+    """A user's own .npz (not a rangebench motion)."""
+    import numpy as np
+
+    np.savez(path, weights=np.arange(5.0))
+    return path
+
+
 SRT_OK = ("1\n00:00:00,000 --> 00:00:00,033\nFrameCnt: 1 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n\n"
           "2\n00:00:00,033 --> 00:00:00,066\nFrameCnt: 2 [latitude: 47.0] [longitude: 8.0] [rel_alt: 40.0]\n")
 
 
 SRT_NO_HEIGHT = ("1\n2017.08.05 14:11:51,393,525\n[latitude : -20.2533] [longtitude : 149.0251] [iso : 100]\n\n"
                  "2\n2017.08.05 14:11:52,393,525\n[latitude : -20.2534] [longtitude : 149.0251] [iso : 100]\n")
+
+
+def _bvh(d: Path, row: int | None = None, col: int = 0, value: str = "", frames: int | None = None) -> Path:
+    """A real 20-frame CMU-named BVH clip; ``row``/``col`` replaced by ``value``, or the
+    header's ``Frames:`` set to ``frames``."""
+    from tests.test_bvh import CMU_NAMES, _neutral, write_bvh
+
+    p = d / "clip.bvh"
+    write_bvh(p, _neutral("dancing", 1, 20, fps=30.0), CMU_NAMES, fps=30.0)
+    lines = p.read_text().splitlines()
+    first = lines.index("MOTION") + 3
+    if row is not None:
+        vals = lines[first + row].split()
+        vals[col] = value
+        lines[first + row] = " ".join(vals)
+    if frames is not None:
+        lines[first - 2] = f"Frames: {frames}"
+    p.write_text("\n".join(lines) + "\n")
+    return p
 
 
 def _write(path: Path, data) -> Path:
@@ -149,6 +265,11 @@ class Case:
     code: int = 1
     needs_run: bool = False
     env: Callable | None = None  # (tmp_dir) -> extra environment of the command
+    progress: bool = False  # the command reports progress on stderr before it fails (those lines are dropped)
+
+
+# a line of rangebench.progress's plain reporter: "<stage>: 3/40 frames (7%)..." or "<stage>: done ..."
+PROGRESS_LINE = re.compile(r"^[^:]+(\([^)]*\))?: (\d+/\d+ |done )")
 
 
 def _run_with(run: Path, name: str, data) -> Path:
@@ -273,6 +394,48 @@ CASES = [
     Case("eval-manifest-newer-format", lambda d, r: ["eval", "--run", _manifest_with(r, format_version=2)],
          r"run/manifest\.json: format_version 2 is newer than this rangebench reads \(format_version 1\): update "
          r"rangebench to read this run", needs_run=True),
+    # --- issue 24: motion import
+    Case("import-out-not-npz", lambda d, r: ["avatars", "import", _bvh(d), "--out", _write(d / "notes.txt", "my notes")],
+         r"--out \S+/notes\.txt: a motion is written as a \.npz file; give a name ending in \.npz or an existing folder"),
+    Case("import-out-foreign-npz", lambda d, r: ["avatars", "import", _bvh(d), "--out", _foreign_npz(d / "mine.npz")],
+         r"mine\.npz: exists and is not a rangebench motion; refused to overwrite it \(choose another --out, or pass "
+         r"--force to replace it\)"),
+    Case("import-out-under-a-file", lambda d, r: ["avatars", "import", _bvh(d), "--out",
+                                                  _write(d / "notes.txt", "my notes") / "m.npz"],
+         r"notes\.txt: is an existing file, not a folder; choose another --out"),
+    Case("import-rotation-1e308", lambda d, r: ["avatars", "import", _bvh(d, row=3, col=3, value="1e308"),
+                                                "--out", d / "m.npz"],
+         r"clip\.bvh: MOTION frame 4 \(line 138\): Hips Zrotation = 1e\+308: beyond \+-10000 for a rotation in degrees"),
+    Case("import-position-1e308", lambda d, r: ["avatars", "import", _bvh(d, row=3, col=1, value="1e308"),
+                                                "--out", d / "m.npz"],
+         r"clip\.bvh: MOTION frame 4 \(line 138\): Hips Yposition = 1e\+308: beyond \+-100000 for a position in "
+         r"file units"),
+    Case("import-rotation-nan", lambda d, r: ["avatars", "import", _bvh(d, row=0, col=10, value="nan"),
+                                              "--out", d / "m.npz"],
+         r"clip\.bvh: MOTION frame 1 \(line 135\): LeftLeg Xrotation = nan: not a finite number"),
+    Case("import-frames-header-short", lambda d, r: ["avatars", "import", _bvh(d, frames=5), "--out", d / "m.npz"],
+         r"clip\.bvh: MOTION: the header says 'Frames: 5' but 20 frame rows follow; correct the Frames line \(to 20 "
+         r"to import them all\) or cut the extra rows"),
+    # --- issue 24: intent models
+    Case("intent-model-nan", lambda d, r: ["intent", "eval", _intent_model(d, "nan.pt", _nan_module()), *INTENT_EVAL,
+                                           "--out", d / "ie"],
+         r"nan\.pt: the intent model 'hands-up' gave non-finite logits \(\d+ of \d+ values NaN or inf\); its outputs "
+         r"cannot be scored", progress=True),
+    Case("intent-checkpoint-nan-weights", lambda d, r: ["intent", "eval", _nan_checkpoint(d), *INTENT_EVAL,
+                                                        "--out", d / "ie"],
+         r"nan-ckpt\.pt: the intent model '\S+' gave non-finite logits \(\d+ of \d+ values NaN or inf\)",
+         progress=True),
+    # --- issue 24: run folders
+    Case("place-out-locked", lambda d, r: ["place", "--scene", "park", "--sequences", "1", "--size", "384x216",
+                                           "--out", _locked(d / "out")],
+         r"out: in use by another rangebench place \(pid \d+, since 2026-12-22 02:00:00 UTC: rangebench place --out x\); "
+         r"one writer at a time: wait for it to finish, or delete \S+/out/\.lock if that process is gone"),
+    Case("eval-run-locked", lambda d, r: ["eval", "--run", _locked(r)],
+         r"run: in use by another rangebench place \(pid \d+, since", needs_run=True),
+    # --- issue 24: order of checks
+    Case("place-default-folder-other-options", lambda d, r: _place_over_another_run(d),
+         r"runs/park_seed0_384x216: holds a finished run with other options; choose another --out or delete the folder",
+         env=lambda d: {"RANGEBENCH_RUNS": str(d / "runs"), "RANGEBENCH_FOOTAGE": str(d / "foot")}),
     Case("model-not-a-model", lambda d, r: ["eval", "--run", r, "--model", _write(d / "m.pt", b"not a model"),
                                             "--backend", "torch"],
          r"m\.pt", needs_run=True),
@@ -289,7 +452,7 @@ def test_catalogue_case(case: Case, tmp_path, request):
     before = snapshot(tmp_path)
     r = run_cli(*args, timeout=300, env=case.env(tmp_path) if case.env else None)
     assert r.returncode == case.code, r.stderr
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not (case.progress and PROGRESS_LINE.match(ln))]
     assert len(lines) == 1, r.stderr
     assert lines[0].startswith("error: ") and re.search(case.message, lines[0]), lines[0]
     assert "Traceback" not in r.stderr and r.stdout == ""
@@ -298,6 +461,201 @@ def test_catalogue_case(case: Case, tmp_path, request):
         with open(os.environ["CATALOGUE_MESSAGES"], "a") as f:
             f.write(json.dumps({"id": case.id, "code": r.returncode, "line": lines[0].replace(str(tmp_path), "...")})
                     + "\n")
+
+
+def test_import_into_a_folder_writes_the_clip_npz_there(tmp_path):
+    """`avatars import clip.bvh --out DIR/` writes DIR/clip.npz (a traceback before); a
+    rerun replaces its own output; --force replaces a user's file it would refuse."""
+    from rangebench.bodies.motions import is_motion_file, load_motion
+
+    bvh = _bvh(tmp_path)
+    (tmp_path / "into").mkdir()
+    for _ in range(2):  # the second run overwrites its own output without --force
+        r = run_cli("avatars", "import", bvh, "--out", tmp_path / "into", "--json", timeout=300)
+        assert r.returncode == 0, r.stderr
+        assert json.loads(r.stdout)["out"] == str(tmp_path / "into" / "clip.npz")
+    assert load_motion(tmp_path / "into" / "clip.npz").n_frames == 20
+    foreign = _foreign_npz(tmp_path / "mine.npz")
+    r = run_cli("avatars", "import", bvh, "--out", foreign, "--force", timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert is_motion_file(foreign) and sorted(p.name for p in (tmp_path / "into").iterdir()) == ["clip.npz"]
+
+
+def test_onnx_intent_model_with_a_fixed_batch_runs_window_by_window(tmp_path):
+    """An ONNX intent model exported with a fixed batch of 1 (an onnxruntime traceback
+    before) is run one window at a time and scores exactly as the same model with a
+    free batch axis; a fixed batch of 3 (windows padded to it) too."""
+    reports = {}
+    for batch in (0, 1, 3):  # 0: the same rule with its batch axis free
+        p = _intent_model(tmp_path, f"hands-b{batch}.onnx", _hands_up_module(), onnx_batch=batch)
+        r = run_cli("intent", "eval", p, *INTENT_EVAL, "--out", tmp_path / f"ie{batch}", "--json", timeout=300)
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+        reports[batch] = json.loads(r.stdout)
+    free = reports[0]
+    assert free["n_windows"] == 8 and free["per_class_recall"]["none"] == 1.0
+    for batch in (1, 3):
+        assert reports[batch]["by_level"] == free["by_level"], batch
+        assert reports[batch]["per_class_recall"] == free["per_class_recall"], batch
+
+
+def test_resumed_adaptive_eval_describes_every_frame_in_its_tiling_summary(tmp_path, monkeypatch):
+    """An adaptive eval killed after its first unit of frames and resumed: metrics.json's
+    ``tiling`` counts all 6 evaluated frames (it said 4, the resumed units only) and
+    equals an undisturbed eval's, first layout (frame 0) included."""
+    from rangebench.detect import DetectorConfig, TileConfig
+    from rangebench.detect.adaptive import AdaptiveConfig
+    from rangebench.evaluate import pipeline, shard
+
+    monkeypatch.setattr(shard, "SWEEP_UNIT_FRAMES", 2)
+    build_run(tmp_path / "ref", n_frames=6)
+    shutil.copytree(tmp_path / "ref", tmp_path / "run")
+    opts = lambda run: pipeline.EvalOptions(run=run, bins=BINS, tiles=TileConfig(full_frame=False),  # noqa: E731
+                                            detector=DetectorConfig(backend="torch"), tiling=AdaptiveConfig(),
+                                            rerun=False, progress=False, intent=False)
+    want = pipeline.run_eval(opts(tmp_path / "ref"))["tiling"]
+    real_save = shard.save_detections
+
+    def save_then_die(path, dets):
+        real_save(path, dets)
+        raise KeyboardInterrupt  # killed right after the first unit reached the disk
+
+    monkeypatch.setattr(shard, "save_detections", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        pipeline.run_eval(opts(tmp_path / "run"))
+    monkeypatch.setattr(shard, "save_detections", real_save)
+    shard._tilers.clear()  # a new process: no layouts of the killed one
+    pipeline.run_eval(opts(tmp_path / "run"))
+    got = json.loads((tmp_path / "run" / "metrics.json").read_text())["tiling"]
+    assert want["mode"] == "adaptive" and want["frames_adaptive"] == 6 and want["first_layout"]["frame"] == 0
+    assert got == json.loads(json.dumps(want))
+
+
+def test_second_eval_on_a_run_folder_names_the_first(evaluated_run, tmp_path):
+    """Two evals on one run folder (the second crashed with FileNotFoundError
+    .eval_staging/run.rrd.partial): the second is refused in one line naming the first's
+    pid and command; the first finishes as if alone, and leaves no lock behind."""
+    import subprocess
+    import time
+
+    run = tmp_path / "run"
+    shutil.copytree(evaluated_run, run)
+    first = subprocess.Popen([sys.executable, "-m", "rangebench.commands.cli", "eval", "--run", str(run), "--bins",
+                              BINS, "--no-full-frame", "--no-rerun", "--no-cache", "--json"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while not (run / ".lock").exists() and first.poll() is None and time.time() - t0 < 120:
+            time.sleep(0.05)
+        assert (run / ".lock").exists(), "the first eval never took the lock"
+        r = run_cli("eval", "--run", run, "--bins", BINS, "--no-full-frame", "--no-rerun", "--json", timeout=300)
+    finally:
+        out, err = first.communicate(timeout=300)
+    assert first.returncode == 0, err
+    assert r.returncode == 1 and r.stdout == "" and "Traceback" not in r.stderr, r.stderr
+    line = r.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"error: {run}: in use by another rangebench eval (pid {first.pid}, since ")
+    assert "--no-cache" in line and line.endswith(f"delete {run / '.lock'} if that process is gone")
+    doc = json.loads(out)
+    assert not (run / ".lock").exists() and doc["n_frames_evaluated"] == 3 and doc["detections_cached"] is False
+
+
+def test_a_stale_lock_of_a_dead_process_is_taken_over(evaluated_run, tmp_path):
+    """A lock left by a killed writer (its pid is gone) does not block the next eval."""
+    import subprocess
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    run = _locked(tmp_path / "run", pid=dead.pid)
+    shutil.copytree(evaluated_run, run, dirs_exist_ok=True)
+    r = run_cli("eval", "--run", run, "--bins", BINS, "--no-full-frame", "--no-rerun", "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["n_frames_evaluated"] == 3 and doc["detections_cached"] is True and not (run / ".lock").exists()
+
+
+@pytest.fixture
+def read_only_copy(evaluated_run, tmp_path):
+    """A copy of the evaluated run in a folder this process cannot write: a read-only
+    tmpfs as root (root writes through permission bits), else a chmod."""
+    import subprocess
+
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    mounted = os.geteuid() == 0 and shutil.which("mount") is not None
+    if mounted:
+        if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64m", "tmpfs", str(ro)]).returncode != 0:
+            pytest.skip("cannot mount a tmpfs here")
+    shutil.copytree(evaluated_run, ro / "run")
+    if mounted:
+        subprocess.run(["mount", "-o", "remount,ro", str(ro)], check=True)
+    else:
+        for p in [ro / "run", *(ro / "run").rglob("*")]:
+            p.chmod(p.stat().st_mode & ~0o222)
+    yield ro / "run"
+    if mounted:
+        subprocess.run(["umount", str(ro)], check=False)
+    else:
+        for p in [ro / "run", *(ro / "run").rglob("*")]:
+            p.chmod(p.stat().st_mode | 0o200)
+
+
+def test_read_only_run_folder_is_one_line(read_only_copy):
+    """eval on a run folder it cannot write (an OSError traceback before): one line naming
+    the folder, before any work; nothing in it changed."""
+    run = read_only_copy
+    before = snapshot(run)
+    r = run_cli("eval", "--run", run, "--bins", BINS, "--no-full-frame", "--no-rerun", "--no-cache", timeout=300)
+    assert r.returncode == 1 and r.stdout == "" and "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert re.fullmatch(rf"error: {re.escape(str(run))}: run folder is not writable \((Read-only file system|"
+                        rf"Permission denied)\); eval writes its outputs there: make it writable or copy the run "
+                        rf"to a folder you can write", lines[0]), lines[0]
+    assert snapshot(run) == before
+
+
+def test_demo_run_folder_is_named_by_its_options(tmp_path, monkeypatch):
+    """demo.sh's run folder (scripts/demo_plan.py): named by its options, the next free one
+    when that holds a run of other options, the same one for the same options (it
+    resumes or is a no-op), --out as given; and the plan says which, before any work."""
+    import importlib
+
+    from rangebench.commands.place import place_config
+    from rangebench.env import PROJECT_ROOT
+
+    monkeypatch.setenv("RANGEBENCH_RUNS", str(tmp_path / "runs"))
+    monkeypatch.syspath_prepend(str(PROJECT_ROOT / "scripts"))
+    demo = importlib.import_module("demo_plan")
+    runs = tmp_path / "runs"
+    assert demo.run_folder([]) == (runs / "park_seed0", "named by its options")
+    assert demo.run_folder(["--sequences", "1"])[0] == runs / "park_seed0_seq1"
+    assert demo.run_folder(["--sequences", "2", "--sequence-length", "30", "--characters", "4", "--size",
+                            "640x360"])[0] == runs / "park_seed0_640x360_seq2_len30_c4"
+    assert demo.run_folder(["--out", str(tmp_path / "mine")]) == (tmp_path / "mine", "as given (--out)")
+    assert demo.run_folder(["--sequences", "many"]) == (None, "place refuses the options")
+    # the earlier demo's finished run of other options is kept: the next free folder
+    _write(runs / "park_seed0_seq1" / "manifest.json", json.dumps({"config_fingerprint": "0ther"}))
+    assert demo.run_folder(["--sequences", "1"]) == (
+        runs / "park_seed0_seq1_2", f"{runs / 'park_seed0_seq1'} holds another run (other options): the next free folder")
+    # a run of the same options is that folder (place resumes it, or finds it complete)
+    same = place_config(**demo.place_options(["--sequences", "1"])).fingerprint()
+    _write(runs / "park_seed0_seq1" / "manifest.json", json.dumps({"config_fingerprint": same}))
+    assert demo.run_folder(["--sequences", "1"])[0] == runs / "park_seed0_seq1"
+    monkeypatch.setattr(demo, "sweep_seconds_per_frame", lambda w, h: {  # the plan, without timing a sweep
+        "s_per_frame": 1.0, "cpu_s_per_frame": 1.0, "frames_timed": 1, "tiles": 6, "full_frame": True,
+        "backend": "openvino"})
+    _write(runs / "park_seed0_seq1" / "manifest.json", json.dumps({"config_fingerprint": "0ther"}))
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        demo.main(["--sequences", "1", "--size", "384x216"])
+    assert f"  run folder: {runs / 'park_seed0_384x216_seq1'} (named by its options)" in buf.getvalue()
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        demo.main(["--run-folder", "--sequences", "1"])
+    assert buf.getvalue() == f"{runs / 'park_seed0_seq1_2'}\n"
 
 
 def test_messages_are_listed_in_the_docs():
