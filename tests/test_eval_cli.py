@@ -256,3 +256,6 @@ def test_terminal_tables_fit_80_columns_and_print_intervals():
     assert any(line.startswith("  avatar: detection 0.5 at a person height of 98 px [91, 104]") for line in lines)
     assert "  real cutout: D50 not placed: 2 characters cannot place it: ...; D90 not placed: the detection rate " \
            "is below 0.9 already ..." in lines
+    s["real cutout"]["d50_bracket_m"] = [57.1, 183.1]
+    assert "  real cutout: more characters between 57 and 183 m would place its D50: rangebench study, or place " \
+           "--range-m 46,220" in range_lines(s)

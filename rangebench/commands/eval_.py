@@ -113,6 +113,10 @@ def range_lines(series: dict) -> list[str]:
         if h50 is not None:
             lines.append(f"  {s}: detection 0.5 at a person height of {h50:.0f} px "
                          f"[{v['h50_ci_px'][0]:.0f}, {v['h50_ci_px'][1]:.0f}] (the number that transfers between cameras)")
+        br = v.get("d50_bracket_m") or [None, None]
+        if v.get("d50_m") is None and None not in br:
+            lines.append(f"  {s}: more characters between {br[0]:.0f} and {br[1]:.0f} m would place its D50: "
+                         f"rangebench study, or place --range-m {max(br[0] * 0.8, 0):.0f},{br[1] * 1.2:.0f}")
         n, more = (v.get("fit") or {}).get("n_characters", 0), v.get("sequences_for_5m")
         if n < 20 and more is not None and v.get("d50_ci_m", [None])[0] is not None:
             half = (v["d50_ci_m"][1] - v["d50_ci_m"][0]) / 2
