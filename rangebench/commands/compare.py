@@ -21,15 +21,15 @@ def print_result(r: dict) -> None:
     """One row per run and series: D50 with its interval, overall unmatched/frame and precision."""
     for k, run in enumerate(r["runs"], 1):
         out_console.print(f"{k}  {run['label']}", highlight=False)
-    t = Table(title="Range where the detection rate first drops below 0.5 (D50), per run", title_justify="left",
+    t = Table(title="D50 (fitted detection curve, 95% interval over characters), per run", title_justify="left",
               box=box.SIMPLE_HEAD, pad_edge=False)
-    for col in ("run", "series", "D50 m", "95% CI m", "unmatched/frame", "precision"):
+    for col in ("run", "series", "D50 m", "95% interval", "unm./frame", "precision"):
         t.add_column(col, justify="right" if col != "run" else "left", no_wrap=True)
     for k, run in enumerate(r["runs"], 1):
         for s, cur in run["series"].items():
             lo, hi = cur["d50_ci_m"]
             d50 = _f(cur["d50_m"]) if _f(cur["d50_m"]) != "—" else "not placed"
-            t.add_row(f"{k} {Path(run['run']).name}", s, d50, f"{_f(lo)}–{_f(hi)}" if _f(lo) != "—" else "—",
+            t.add_row(str(k), s, d50, f"[{_f(lo)}, {_f(hi)}]" if _f(lo) != "—" else "—",
                       _f(run["overall_unmatched_per_frame"], 2), _f(run["overall_precision"], 2))
     out_console.print(t)
     from rangebench.evaluate.compare import difference_text
