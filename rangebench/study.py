@@ -28,7 +28,7 @@ from rangebench import progress, runio
 from rangebench import runfolder as rf
 from rangebench.binning import parse_bins
 from rangebench.errors import RangebenchError, field_error
-from rangebench.evaluate.metrics import bin_table
+from rangebench.evaluate.metrics import bin_table, range_text
 from rangebench.evaluate.pipeline import EvalOptions, run_eval
 from rangebench.place.config import PlaceConfig
 from rangebench.place.run import run_place
@@ -113,8 +113,6 @@ def estimate(rows: list[dict], opts: StudyOptions) -> dict:
                 "n_characters_pooled": 0, "text": f"no {opts.series} characters yet"}
     ci = s["d50_ci_m"]
     half = (ci[1] - ci[0]) / 2 if ci[0] is not None else None
-    from rangebench.evaluate.metrics import range_text
-
     return {"d50_m": s["d50_m"], "d50_ci_m": ci, "d90_m": s["d90_m"], "d90_ci_m": s["d90_ci_m"],
             "d50_half_width_m": half, "d50_note": s["d50_note"], "d50_bracket_m": s["d50_bracket_m"],
             "n_characters_pooled": s["fit"]["n_characters"],
