@@ -356,7 +356,7 @@ def _summary_text(result: dict) -> str:
              f"tiles {result['tile_px']}/{result['overlap_px']} px at imgsz {result['imgsz']}, "
              f"stride {result['stride']} ({result['stride_note']})", ""]
     for s, v in result["summary"]["series"].items():
-        lines.append(f"- {s}: {range_text(v, 'd50')}; {range_text(v, 'd90')}")
+        lines.append(f"- {s}: {range_text(v, 'd50', short=True)}; {range_text(v, 'd90', short=True)}")
     return "\n".join(lines)
 
 
