@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import run_cli
+from tests.golden_runs import GOLDEN_RESORT
 
 TINY_PARK = """
 name: tinypark
@@ -281,31 +282,9 @@ def test_recording_has_video_gt_and_anchors(tiny_run):
     assert "/world/characters" in e and "/world/camera/image/gt/kpts/2" in e
 
 
-TINY_RESORT = """
-name: tinyresort
-kind: procedural
-camera: {width_px: 3840, height_px: 2160, dfov_deg: 82.0}
-fps: 30
-sequence_length: 120
-allowed_classes: [plaza, sand, grass]
-procedural:
-  world: resort
-  seed: 11
-  extent_m: 200
-  texel_m: 0.25
-  n_trees: 0
-  n_benches: 2
-  building: false
-  tree_belt: false
-  flight:
-    pattern: hover
-    start_xy_m: [0, -42]
-    heading_deg: 0
-    speed_mps: 0.3
-    altitude_m: [4.0, 4.0]
-    gimbal_pitch_deg: [-16, -16]
-    yaw_sweep_deg: 0
-"""
+# the golden Resort scene with a wide lens (82 deg) and its own name
+TINY_RESORT = GOLDEN_RESORT.replace("name: goldenresort", "name: tinyresort").replace("dfov_deg: 40.0", "dfov_deg: 82.0")
+assert "dfov_deg: 82.0" in TINY_RESORT
 
 
 def test_resort_one_subject_per_clip_sweeps_distance(env):
