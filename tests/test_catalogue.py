@@ -236,6 +236,17 @@ def _bvh(d: Path, row: int | None = None, col: int = 0, value: str = "", frames:
     return p
 
 
+def _odd_bvh(d: Path) -> Path:
+    """A BVH in the issue-23 naming whose left forearm and hand are Bone_07, Bone_08."""
+    from tests.test_bvh import _neutral
+    from tests.test_bvh_names import ISSUE, write_skeleton_bvh
+
+    p = d / "odd.bvh"
+    write_skeleton_bvh(p, _neutral("dancing", 1, 10, fps=30.0), {**ISSUE, "left_elbow": "Bone_07",
+                                                                 "left_wrist": "Bone_08"})
+    return p
+
+
 def _write(path: Path, data) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(data) if isinstance(data, bytes) else path.write_text(data)
@@ -416,6 +427,14 @@ CASES = [
     Case("import-frames-header-short", lambda d, r: ["avatars", "import", _bvh(d, frames=5), "--out", d / "m.npz"],
          r"clip\.bvh: MOTION: the header says 'Frames: 5' but 20 frame rows follow; correct the Frames line \(to 20 "
          r"to import them all\) or cut the extra rows"),
+    # --- issue 23: any humanoid BVH
+    Case("import-joints-unmapped", lambda d, r: ["avatars", "import", _odd_bvh(d), "--out", d / "m.npz"],
+         r"odd\.bvh: no joint found for left_shoulder \(candidates: Shoulder_L, UpperArm_L, Shoulder_R, UpperArm_R\); "
+         r"left_elbow \(candidates: LowerArm_R\); left_wrist \(candidates: Hand_R\); joints in the file: .*Bone_07.*; "
+         r"name them with --joint-map FILE\.json"),
+    Case("import-joint-map-unknown-joint", lambda d, r: ["avatars", "import", _odd_bvh(d), "--out", d / "m.npz",
+                                                         "--joint-map", _write(d / "map.json", '{"left_pinky": "B"}')],
+         r"map\.json: left_pinky: not a joint the import drives; expected one of: pelvis, left_hip, "),
     # --- issue 24: intent models
     Case("intent-model-nan", lambda d, r: ["intent", "eval", _intent_model(d, "nan.pt", _nan_module()), *INTENT_EVAL,
                                            "--out", d / "ie"],

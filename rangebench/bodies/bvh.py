@@ -5,9 +5,12 @@
 rangebench ``Motion`` (SMPL-X parameters on the shared skeleton), so every body backend
 can play it and the COCO-17 ground truth follows the retargeted body:
 
-- joint names: CMU/cgspeed (``Hips``, ``LeftUpLeg``, ``LeftArm``...), DAZ (``hip``,
-  ``lThigh``, ``lShldr``...) and Mixamo (``mixamorig:Hips``...) are recognised, with or
-  without a ``prefix:``;
+- joints by name tokens with the hierarchy checked (``bvh_joints``): CMU/cgspeed
+  (``Hips``, ``LeftUpLeg``, ``LeftArm``...), DAZ (``hip``, ``lThigh``, ``lShldr``...),
+  Mixamo (``mixamorig:Hips``...), ``UpperArm_L``/``Shoulder.R``/``l_thigh`` styles, and a
+  joint map for the rest;
+- position channels on any joint are its local position, replacing its OFFSET (as
+  Blender reads them), rotation channels compose in file order;
 - units from the data: the rest skeleton's height is compared with a person's
   (metres, centimetres, millimetres, inches, or CMU's own 0.45-inch units);
 - up axis from the data (the rest skeleton's feet-to-head direction), facing from the
@@ -31,40 +34,18 @@ from pathlib import Path
 
 import numpy as np
 
+from rangebench.bodies.bvh_joints import REQUIRED_JOINTS, missing_joints_message, read_joint_map
+from rangebench.bodies.bvh_joints import map_joints as _map_joints
 from rangebench.bodies.skeleton import PARENTS, J, forward_kinematics, matrix_to_rotvec, skeleton, sole_heights
 from rangebench.errors import RangebenchError, file_error
 from rangebench.types import Motion
 
-__all__ = ["BvhClip", "read_bvh", "bvh_positions", "import_bvh", "UNIT_CANDIDATES_M"]
+__all__ = ["BvhClip", "read_bvh", "bvh_positions", "import_bvh", "map_joints", "read_joint_map", "UNIT_CANDIDATES_M"]
 
 # metres per file unit; CMU's ASF/AMC units are 0.45 inch (the cgspeed BVH keep them)
 UNIT_CANDIDATES_M = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.0254 / 0.45}
 _PERSON_HEIGHT_M = 1.7
 
-# SMPL-X joint -> accepted BVH names (lower case, prefix removed). Order = preference.
-_ALIASES: dict[str, tuple[str, ...]] = {
-    "pelvis": ("hips", "hip", "pelvis", "root"),
-    "left_hip": ("leftupleg", "lthigh", "leftthigh", "l_thigh", "leftupperleg", "lhipjoint_child"),
-    "right_hip": ("rightupleg", "rthigh", "rightthigh", "r_thigh", "rightupperleg"),
-    "left_knee": ("leftleg", "lshin", "leftshin", "leftknee", "leftlowerleg"),
-    "right_knee": ("rightleg", "rshin", "rightshin", "rightknee", "rightlowerleg"),
-    "left_ankle": ("leftfoot", "lfoot", "leftankle"),
-    "right_ankle": ("rightfoot", "rfoot", "rightankle"),
-    "left_foot": ("lefttoebase", "lefttoe", "ltoe", "lefttoes", "leftfoot_end", "lfoot_end"),
-    "right_foot": ("righttoebase", "righttoe", "rtoe", "righttoes", "rightfoot_end", "rfoot_end"),
-    "neck": ("neck", "neck1", "neck_01"),
-    "head": ("head",),
-    "left_collar": ("leftshoulder", "lcollar", "leftcollar", "lclavicle", "leftclavicle"),
-    "right_collar": ("rightshoulder", "rcollar", "rightcollar", "rclavicle", "rightclavicle"),
-    "left_shoulder": ("leftarm", "lshldr", "leftupperarm", "lshoulder", "leftuparm"),
-    "right_shoulder": ("rightarm", "rshldr", "rightupperarm", "rshoulder", "rightuparm"),
-    "left_elbow": ("leftforearm", "lforearm", "leftlowerarm", "leftelbow"),
-    "right_elbow": ("rightforearm", "rforearm", "rightlowerarm", "rightelbow"),
-    "left_wrist": ("lefthand", "lhand", "leftwrist"),
-    "right_wrist": ("righthand", "rhand", "rightwrist"),
-}
-_REQUIRED = ("pelvis", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle", "neck",
-             "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist")
 # bones whose direction drives a joint's swing: joint -> the child that defines it
 _SWING = (("neck", "head"), ("left_collar", "left_shoulder"), ("right_collar", "right_shoulder"),
           ("left_shoulder", "left_elbow"), ("right_shoulder", "right_elbow"),
@@ -307,26 +288,10 @@ def bvh_positions(clip: BvhClip, *, with_rotations: bool = False):
     return (pos, Rw) if with_rotations else pos
 
 
-def _canon(name: str) -> str:
-    return re.sub(r"[\s_\-.]", "", name.split(":")[-1].lower()).replace("end", "_end")
-
-
-def map_joints(clip: BvhClip) -> dict[str, int]:
-    """SMPL-X joint name -> BVH joint index for the joints found (see ``_ALIASES``)."""
-    canon = [_canon(n) for n in clip.names]
-    out = {}
-    for smplx_name, aliases in _ALIASES.items():
-        for a in aliases:
-            if a in canon:
-                out[smplx_name] = canon.index(a)
-                break
-    # a missing toe: the ankle's end site (DAZ feet end in one)
-    for side in ("left", "right"):
-        if f"{side}_foot" not in out and f"{side}_ankle" in out:
-            kids = [k for k, p in enumerate(clip.parents) if p == out[f"{side}_ankle"]]
-            if kids:
-                out[f"{side}_foot"] = kids[0]
-    return out
+def map_joints(clip: BvhClip, joint_map: dict[str, str] | None = None) -> dict[str, int]:
+    """SMPL-X joint name -> BVH joint index for the joints found: by name tokens with the
+    hierarchy checked (``bvh_joints``), ``joint_map`` (SMPL-X name -> BVH name) first."""
+    return _map_joints(clip.names, clip.parents, joint_map, path=clip.path)
 
 
 def _rest_positions(clip: BvhClip) -> np.ndarray:
@@ -425,18 +390,19 @@ def _slerp(R: np.ndarray, t_src: np.ndarray, t_out: np.ndarray) -> np.ndarray:
 
 
 def import_bvh(path: str | Path, *, intent: str | None = None, fps: float = 30.0, skip_tpose: bool = True,
-               name: str | None = None) -> tuple[Motion, dict]:
+               name: str | None = None, joint_map: dict[str, str] | None = None) -> tuple[Motion, dict]:
     """A BVH clip as a rangebench ``Motion`` on the neutral SMPL-X skeleton (see the module
     docstring), plus a report (``units``, ``metres_per_unit``, ``up_axis``, ``source_fps``,
-    ``skipped_tpose_frames``, ``joints`` mapped). Bad file -> ``RangebenchError`` naming it."""
+    ``skipped_tpose_frames``, ``joints`` mapped). ``joint_map`` (SMPL-X/COCO joint name ->
+    BVH joint name, see ``read_joint_map``) names joints the name tokens miss. Bad file ->
+    ``RangebenchError`` naming it."""
     clip = read_bvh(path)
     if not fps > 0:
         raise RangebenchError(f"--fps: expected > 0, got {fps}")
-    jmap = map_joints(clip)
-    missing = [k for k in _REQUIRED if k not in jmap]
+    jmap = map_joints(clip, joint_map)
+    missing = [k for k in REQUIRED_JOINTS if k not in jmap]
     if missing:
-        raise file_error(path, f"no joint found for {', '.join(missing)} (known skeletons: CMU/cgspeed, DAZ, "
-                               f"Mixamo; joints in the file: {', '.join(clip.names[:12])}...)")
+        raise file_error(path, missing_joints_message(clip.names, missing))
     unit, m_per_unit = units_of(clip, jmap)
     C = _axes(clip, jmap)
     pos, Rw = bvh_positions(clip, with_rotations=True)

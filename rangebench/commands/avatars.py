@@ -46,18 +46,21 @@ def motions_cmd(
 
 @sub.command("import")
 def import_cmd(
-    bvh: Path = typer.Argument(..., help="BVH motion capture (.bvh or .bvh.gz): CMU/cgspeed, DAZ or Mixamo skeleton."),
+    bvh: Path = typer.Argument(..., help="BVH motion capture (.bvh or .bvh.gz), any humanoid skeleton (joints "
+                                         "found by name and hierarchy)."),
     out: Path = typer.Option(..., "--out", help="Output motion .npz."),
     intent: str = typer.Option(None, "--intent", help='Intent label, e.g. "dancing" or "none" '
                                                      "(default: from the file name, else unlabelled)."),
     fps: float = typer.Option(30.0, "--fps", help="Output frame rate."),
     keep_tpose: bool = typer.Option(False, "--keep-tpose", help="Keep a leading T-pose (skipped by default)."),
+    joint_map: Path = typer.Option(None, "--joint-map", help='JSON {"left_elbow": "<BVH joint>", ...} naming joints '
+                                                             "the names do not give (SMPL-X/COCO joint names)."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing --out file that is not a rangebench motion."),
     as_json: bool = JSON_OPTION,
 ):
     """Retarget a BVH clip onto the SMPL-X skeleton and write it as a rangebench motion .npz
     (--out: a .npz name, or an existing folder for <clip>.npz in it)."""
-    from rangebench.bodies.bvh import import_bvh
+    from rangebench.bodies.bvh import import_bvh, read_joint_map
     from rangebench.bodies.library import _stem, intent_from_name
     from rangebench.bodies.motions import save_motion
     from rangebench.types import CLASSES
@@ -66,9 +69,10 @@ def import_cmd(
         raise RangebenchError(f"--intent: unknown intent {intent!r}; expected one of: {', '.join(CLASSES)}")
     if not fps > 0:
         raise RangebenchError(f"--fps: expected > 0, got {fps}")
+    names = read_joint_map(joint_map) if joint_map is not None else None
     out = motion_out_path(out, Path(_stem(bvh) + ".npz"), force=force)
     label = intent or intent_from_name(_stem(bvh))
-    motion, report = import_bvh(bvh, intent=label, fps=fps, skip_tpose=not keep_tpose)
+    motion, report = import_bvh(bvh, intent=label, fps=fps, skip_tpose=not keep_tpose, joint_map=names)
     save_motion(out, motion)
     report.update(out=str(out), intent=label, duration_s=motion.duration_s)
 
