@@ -65,6 +65,13 @@ def print_result(r: dict) -> None:
         c.print("[yellow]no ground-truth characters in the evaluated frames: nothing to bin[/]")
     for t in bin_tables(r["bins"]):
         c.print(t)
+    rescue = signalling_tables(r["bins"], r["summary"]["series"])
+    if rescue:
+        c.print(SIGNALLING_HEAD, highlight=False, markup=False)
+    for t in rescue:
+        c.print(t)
+    for line in signalling_lines(r["summary"]["series"]):
+        c.print(line, highlight=False, markup=False)
     for line in range_lines(r["summary"]["series"]) + difference_lines(r["summary"]):
         c.print(line, highlight=False, markup=False, soft_wrap=True)
     if r.get("unmatched"):
@@ -94,6 +101,67 @@ def bin_tables(bins: list[dict]) -> list[Table]:
         t.caption_justify = "left"
         tables.append(t)
     return tables
+
+
+def _rate_cell(e: dict, rate: str, k: str, n: str, few: str) -> str:
+    """``"0.60 [0.23, 0.88] 3/5"``; starred without an interval for 1-2 characters."""
+    if not e.get(n):
+        return "—"
+    return f"{_ci(e, rate)} {e[k]}/{e[n]}{'*' if e.get(few) else ''}"
+
+
+SIGNALLING_HEAD = ("The rescue question: signallers (true intent one of the ten) read as signalling, i.e. "
+                   "answered with any intent but none (an abstention is a miss); non-signallers (true intent none, "
+                   "place --with-none) read as signalling (false signals).")
+
+
+def signalling_tables(bins: list[dict], series: dict) -> list[Table]:
+    """Per series that the intent classifier read, the rescue question by distance bin:
+    signallers read as signalling (signal detection rate) and non-signallers read as
+    signalling (false-signal rate; the column is left out, with the reason, for a series
+    without ``none`` characters)."""
+    tables = []
+    for s in dict.fromkeys(e["series"] for e in bins):
+        rows = [e for e in bins if e["series"] == s and (e.get("n_signallers") or e.get("n_nonsignallers"))]
+        if not rows:
+            continue
+        sig = (series.get(s) or {}).get("signalling") or {}
+        with_none = bool(sig.get("n_nonsignallers"))
+        title = f"{s}: read as signalling, by bin (95% intervals)"
+        t = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, min_width=len(title))
+        cols = ("bin m", "signallers", "non-signallers")[:3 if with_none else 2]
+        for col in cols:
+            t.add_column(col, justify="right", no_wrap=True)
+        for e in rows:
+            cells = [e["bin"], _rate_cell(e, "signal_detection_rate", "n_signal_detected", "n_signallers",
+                                          "few_signallers")]
+            if with_none:
+                cells.append(_rate_cell(e, "false_signal_rate", "n_false_signals", "n_nonsignallers",
+                                        "few_nonsignallers"))
+            t.add_row(*cells)
+        notes = []  # a series without non-signallers: signalling_lines says why
+        if any(e.get("few_signallers") or e.get("few_nonsignallers") for e in rows):
+            notes.append("* fewer than 3 characters: no interval")
+        t.caption = "; ".join(notes) or None
+        t.caption_justify = "left"
+        tables.append(t)
+    return tables
+
+
+def signalling_lines(series: dict) -> list[str]:
+    """Per series read by the intent classifier, the two rescue numbers over all its bins."""
+    from rangebench.evaluate.metrics import signalling_text
+
+    lines = []
+    for s, v in series.items():
+        sig = v.get("signalling") or {}
+        if not (sig.get("n_signallers") or sig.get("n_nonsignallers")):
+            continue
+        det, false = signalling_text(sig)
+        lines.append(f"  {s}: signallers read as signalling {det}")
+        lines.append(f"  {s}: false signals: {sig['false_signal_note']}" if not sig.get("n_nonsignallers") else
+                     f"  {s}: non-signallers read as signalling {false}")
+    return ["Read as signalling, all distances (95% intervals, characters resampled):"] + lines if lines else []
 
 
 def range_lines(series: dict) -> list[str]:

@@ -17,7 +17,7 @@ from rangebench.binning import assign_bins, bin_label, first_crossing
 from rangebench.evaluate import range_fit
 from rangebench.evaluate.matching import IOU_MATCH, KPT_CONF_VISIBLE, match_frame, oks, visible_keypoints
 from rangebench.runfolder import GroundTruthSet, is_visible  # noqa: F401  (the ground truth's owner)
-from rangebench.types import PoseDetections
+from rangebench.types import INTENTS, NONE_INTENT, PoseDetections
 
 C10_CONFIDENT = 0.8  # c10 threshold for the "confident" accuracy/coverage columns
 SERIES_ORDER = ("avatar", "real cutout", "rendered cutout", "cutout", "real")
@@ -219,6 +219,74 @@ def intent_columns(sel: list[dict], weights: np.ndarray) -> dict:
             "coverage_c10_0.8": float(conf.mean()) if len(ip) else math.nan}
 
 
+NO_NONE_NOTE = "no `none` characters: run place --with-none"
+
+
+def _read(r: dict) -> bool:
+    """The intent classifier read this row: it answered it, or its abstain rule declined."""
+    return r.get("intent_pred") is not None or bool(r.get("intent_abstained"))
+
+
+def _signals(r: dict) -> float:
+    """1.0 when the row was answered with an intent other than ``none``, else 0.0."""
+    return float(r.get("intent_pred") is not None and r["intent_pred"] != NONE_INTENT)
+
+
+def signalling_columns(sel: list[dict], weights: np.ndarray, few_min: int = MIN_CHARACTERS_FOR_CI) -> dict:
+    """The rescue question over ``sel`` (intervals from the character resamples ``weights``
+    (B, len(sel)), widened to the Wilson interval; none below ``few_min`` characters).
+
+    ``signal_detection_rate``: of the signallers the classifier read (true intent one of
+    the ten, answered or abstained), the share answered with any intent but ``none`` (an
+    abstention is a miss). ``false_signal_rate``: of the non-signallers it read (true
+    intent ``none``, from ``place --with-none``), the share answered with a signalling
+    intent (an abstention is no false signal). Characters with no 60-frame window are
+    not read and count in neither. ``few_signallers`` / ``few_nonsignallers`` flag
+    1-2 characters (no interval)."""
+    out = {}
+    for name, n_key, hit_key, truth in (("signal_detection_rate", "n_signallers", "n_signal_detected",
+                                         lambda t: t in INTENTS),
+                                        ("false_signal_rate", "n_nonsignallers", "n_false_signals",
+                                         lambda t: t == NONE_INTENT)):
+        member = [_read(r) and truth(r.get("intent")) for r in sel]
+        v = np.array([_signals(r) if m else math.nan for r, m in zip(sel, member)], float)
+        n = int(sum(member))
+        few = n < few_min
+        out.update({n_key: n, hit_key: int(np.nansum(v)) if n else 0,
+                    name: _nanmean(v), f"{name}_ci": _cluster_ci(v, weights, few, proportion=True),
+                    f"few_{n_key[2:]}": 0 < n < few_min})
+    return out
+
+
+def signalling_summary(srows: list[dict], weights: np.ndarray) -> dict:
+    """``signalling_columns`` over a whole series, with ``signal_note`` /
+    ``false_signal_note`` saying why a rate is not measured (None when it is)."""
+    out = signalling_columns(srows, weights)
+    for key, n_key, truth, what in (("signal_note", "n_signallers", lambda t: t in INTENTS, "signalling"),
+                                    ("false_signal_note", "n_nonsignallers", lambda t: t == NONE_INTENT, "`none`")):
+        note = None
+        if not out[n_key] and not any(truth(r.get("intent")) for r in srows):
+            note = NO_NONE_NOTE if what == "`none`" else "no signalling characters"
+        elif not out[n_key]:
+            note = (f"no {what} character was read (none had a 60-frame window)" if any(_read(r) for r in srows)
+                    else "no intent readings (intent off, or no 60-frame window)")
+        out[key] = note
+    return out
+
+
+def signalling_text(sig: dict, digits: int = 2) -> tuple[str, str]:
+    """(signal detection, false signal) as ``"0.64 [0.55, 0.72] (85/132)"``; a rate that is
+    not measured gives its note."""
+    def one(rate, n, k, note):
+        v, ci = sig.get(rate), sig.get(f"{rate}_ci") or [None, None]
+        if not sig.get(n):
+            return f"not measured ({sig.get(note) or 'no characters read'})"
+        iv = "" if ci[0] is None or not math.isfinite(ci[0]) else f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+        return f"{v:.{digits}f}{iv} ({sig[k]}/{sig[n]})"
+    return (one("signal_detection_rate", "n_signallers", "n_signal_detected", "signal_note"),
+            one("false_signal_rate", "n_nonsignallers", "n_false_signals", "false_signal_note"))
+
+
 def intent_summary(rows: list[dict]) -> dict:
     """Intent over all of a series' rows: ``n_answered`` and ``accuracy_answered`` (rows
     the classifier answered), ``n_abstained``, ``coverage`` = answered / (answered +
@@ -342,6 +410,7 @@ def _bin_entry(srows: list[dict], members: np.ndarray, weights: np.ndarray, lo: 
         "oks_mean": _nanmean([r["oks"] for r in sel]),
         "oks_ap": math.nan, "oks_ap50": math.nan,
         **intent_columns(sel, w),
+        **signalling_columns(sel, w),
     }
     if ap_fn is not None and sel:
         ap = ap_fn(lo, hi, s)
@@ -408,6 +477,7 @@ def series_summary(srows: list[dict], weights: np.ndarray, scheme: str, bins: li
     out.update(_legacy_crossing(bins, weights, threshold))
     out["detection_rate"] = _nanmean([r["detection_rate"] for r in srows])
     out["intent"] = intent_summary(srows)
+    out["signalling"] = signalling_summary(srows, weights)
     return out, det
 
 

@@ -17,7 +17,9 @@ METRICS_CSV_COLUMNS = ("bin", "lo_m", "hi_m", "series", "n_characters", "few_cha
                        "n_with_keypoints", "oks_mean", "oks_ap", "oks_ap50", "intent_accuracy",
                        "intent_accuracy_ci", "n_intent", "c10_mean", "acc_at_c10_0.8", "coverage_c10_0.8",
                        "bin_unmatched_per_frame", "bin_precision", "n_intent_abstained", "intent_coverage",
-                       "intent_accuracy_all_windows")
+                       "intent_accuracy_all_windows", "n_signallers", "n_signal_detected", "signal_detection_rate",
+                       "signal_detection_rate_ci", "few_signallers", "n_nonsignallers", "n_false_signals",
+                       "false_signal_rate", "false_signal_rate_ci", "few_nonsignallers")
 
 
 def metrics_csv(table: list[dict]) -> str:

@@ -16,12 +16,13 @@ SERIES_STYLE = {"avatar": ("tab:blue", "o", "avatars (3D rendered)"),
                 "real": ("tab:red", "s", "real person (raw footage)")}
 
 
-def _series_arrays(bins: list[dict], series: str, key: str):
+def _series_arrays(bins: list[dict], series: str, key: str, n_key: str = "n_characters"):
     e = [b for b in bins if b["series"] == series]
-    v = np.array([b[key] if b[key] is not None else math.nan for b in e], float)
-    ci = np.array([b.get(f"{key}_ci") or [math.nan, math.nan] for b in e], float).reshape(-1, 2)
+    v = np.array([b[key] if b.get(key) is not None else math.nan for b in e], float)
+    ci = np.array([[math.nan if c is None else c for c in (b.get(f"{key}_ci") or [math.nan, math.nan])] for b in e],
+                  float).reshape(-1, 2)
     ci = np.where(np.isfinite(ci), ci, np.nan)
-    n = np.array([b["n_characters"] for b in e])
+    n = np.array([b.get(n_key) or 0 for b in e])
     return v, ci, n
 
 
@@ -62,7 +63,8 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
     fig, axes = plt.subplots(1, n_panels, figsize=(16 if n_panels == 3 else 21.4, 5.2), layout="constrained")
     panels = [("detection_rate", "detection rate (IoU >= 0.3)", (-0.03, 1.12)),
               ("visible_keypoints", "keypoints with conf > 0.5 (of 17)", (-0.5, 17.5)),
-              ("intent_accuracy", "intent accuracy (answered characters)", (-0.03, 1.05))]
+              ("intent_accuracy", "intent: 11-class accuracy (solid), signallers (--) and\n"
+                                  "non-signallers (:) read as signalling", (-0.03, 1.05))]
     offsets = np.linspace(-0.12, 0.12, max(len(series), 1)) if len(series) > 1 else [0.0]
     for ax, (key, ylabel, ylim) in zip(axes, panels):
         any_value = False
@@ -83,20 +85,9 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
         ax.set_ylabel(ylabel)
         ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
-        if key == "intent_accuracy" and (intent_note or not any_value):
-            import textwrap
-
-            ax.text(0.5, 0.5, textwrap.fill(intent_note or _no_intent_text(bins), 34),
-                    transform=ax.transAxes, ha="center", va="center", fontsize=12, color="0.4")
-        if key == "intent_accuracy" and intent_footnote:
-            import textwrap
-
-            ax.text(0.5, 0.03, textwrap.fill(intent_footnote, 48), transform=ax.transAxes, ha="center",
-                    va="bottom", fontsize=8.5, color="0.35")
-        if key == "intent_accuracy" and intent_caption:
-            import textwrap
-
-            ax.set_title(textwrap.fill(intent_caption, 72), fontsize=7.5, color="0.25")
+        if key == "intent_accuracy":
+            intent_panel(ax, bins, series, x, offsets, intent_note=intent_note, any_value=any_value,
+                         footnote=intent_footnote, caption=intent_caption)
     fp_legend = unmatched_panel(axes[3], fp_bins, labels, unmatched["overall"]) if fp_bins else ([], [])
     axes[0].axhline(0.5, color="0.5", lw=0.8, ls="--")
     # characters per bin, per series, along the top of the first panel: how much each marker rests on
@@ -123,7 +114,55 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
     return Path(path)
 
 
+def intent_panel(ax, bins: list[dict], series: list[str], x, offsets, *, intent_note: str | None, any_value: bool,
+                 footnote: str | None, caption: str | None) -> None:
+    """The intent panel's extras over its accuracy lines: the rescue question
+    (``signalling_overlay``), the centred note when there is no intent (``intent_note``,
+    or no answered character), the footnote (why a series has no intent or no
+    false-signal rate) and the classifier's caption as the title."""
+    import textwrap
+
+    if not intent_note:
+        rescue = signalling_overlay(ax, bins, series, x, offsets)
+        footnote = "; ".join(([footnote] if footnote else []) + rescue) or None
+    if intent_note or not any_value:
+        ax.text(0.5, 0.5, textwrap.fill(intent_note or _no_intent_text(bins), 34),
+                transform=ax.transAxes, ha="center", va="center", fontsize=12, color="0.4")
+    if footnote:
+        ax.text(0.5, 0.03, textwrap.fill(footnote, 48), transform=ax.transAxes, ha="center",
+                va="bottom", fontsize=8.5, color="0.35")
+    if caption:
+        ax.set_title(textwrap.fill(caption, 72), fontsize=7.5, color="0.25")
+
+
 FEW_CHARACTERS = 3  # bins with fewer characters are drawn hollow: they carry no interval
+# the rescue question on the intent panel: (rate, count, line style, marker, gid)
+SIGNALLING_LINES = (("signal_detection_rate", "n_signallers", "--", "^", "signal_detection"),
+                    ("false_signal_rate", "n_nonsignallers", ":", "X", "false_signal"))
+
+
+def signalling_overlay(ax, bins: list[dict], series: list[str], x, offsets) -> list[str]:
+    """The rescue question next to 11-class accuracy on the intent panel, per series in its
+    colour: signallers read as signalling (dashed, ▲) and non-signallers read as
+    signalling (dotted, ✕), 95% intervals, hollow below 3 characters. Returns a note per
+    series that the classifier read but that has no non-signallers (no false-signal line)."""
+    notes = []
+    for off, s in zip(offsets, series):
+        color = SERIES_STYLE.get(s, ("tab:gray",))[0]
+        read = [int(sum(b.get(n) or 0 for b in bins if b["series"] == s)) for _, n, *_ in SIGNALLING_LINES]
+        if not any(read):
+            continue
+        for (key, n_key, ls, marker, gid), n_read in zip(SIGNALLING_LINES, read):
+            if not n_read:
+                notes.append(f"{s}: no false-signal rate (no `none` characters: run place --with-none)"
+                             if gid == "false_signal" else f"{s}: no signaller read")
+                continue
+            v, ci, n = _series_arrays(bins, s, key, n_key)
+            err = np.abs(np.stack([v - ci[:, 0], ci[:, 1] - v]))
+            ax.errorbar(x + off + 0.04, v, yerr=np.where(np.isfinite(err), err, 0), color=color, marker=marker,
+                        ms=5, lw=1.2, ls=ls, capsize=2, alpha=0.85, gid=gid)
+            mark_few_bins(ax, x + off + 0.04, v, np.where(n > 0, n, FEW_CHARACTERS), color, marker)
+    return notes
 
 
 def mark_few_bins(ax, x, v, n, color, marker):
@@ -212,6 +251,13 @@ def _key_handles(axes) -> list:
     if "d50" in gids:
         out.append(Line2D([], [], ls="none", marker="v", color="0.3", ms=8,
                           label="D50 (filled) / D90 (open) from the fit, bar: 95% interval"))
+    if "signal_detection" in gids:
+        out.append(Line2D([], [], ls="--", marker="^", color="0.3", ms=6,
+                          label="intent panel: signallers read as signalling (any intent but none; abstaining "
+                                "misses), 95% interval"))
+    if "false_signal" in gids:
+        out.append(Line2D([], [], ls=":", marker="X", color="0.3", ms=6,
+                          label="intent panel: non-signallers (true intent none) read as signalling, 95% interval"))
     if "few" in gids:
         out.append(Line2D([], [], ls="none", marker="o", mfc="white", mec="0.3", ms=6,
                           label="hollow: fewer than 3 characters in the bin (no interval)"))
