@@ -73,6 +73,8 @@ def test_bins_and_summary_carry_both_rates_with_character_intervals():
     det, false = signalling_text(rc)
     assert det.startswith("0.75 [") and det.endswith("(3/4)")
     assert false == "not measured (no `none` characters: run place --with-none)"
+    one = signalling_columns(FAR[:1], np.ones((10, 1)))
+    assert signalling_text(one)[0] == "1.00 (1/1; no interval: fewer than 3 characters)"
 
 
 def test_none_characters_that_were_never_read_are_not_the_same_as_none_placed():

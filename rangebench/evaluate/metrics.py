@@ -275,14 +275,15 @@ def signalling_summary(srows: list[dict], weights: np.ndarray) -> dict:
 
 
 def signalling_text(sig: dict, digits: int = 2) -> tuple[str, str]:
-    """(signal detection, false signal) as ``"0.64 [0.55, 0.72] (85/132)"``; a rate that is
-    not measured gives its note."""
+    """(signal detection, false signal) as ``"0.64 [0.55, 0.72] (85/132)"`` (1-2 characters:
+    no interval, and it says so); a rate that is not measured gives its note."""
     def one(rate, n, k, note):
         v, ci = sig.get(rate), sig.get(f"{rate}_ci") or [None, None]
         if not sig.get(n):
             return f"not measured ({sig.get(note) or 'no characters read'})"
-        iv = "" if ci[0] is None or not math.isfinite(ci[0]) else f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
-        return f"{v:.{digits}f}{iv} ({sig[k]}/{sig[n]})"
+        if ci[0] is None or not math.isfinite(ci[0]):
+            return f"{v:.{digits}f} ({sig[k]}/{sig[n]}; no interval: fewer than {MIN_CHARACTERS_FOR_CI} characters)"
+        return f"{v:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}] ({sig[k]}/{sig[n]})"
     return (one("signal_detection_rate", "n_signallers", "n_signal_detected", "signal_note"),
             one("false_signal_rate", "n_nonsignallers", "n_false_signals", "false_signal_note"))
 
