@@ -270,3 +270,27 @@ def test_unmapped_joints_name_themselves_and_a_joint_map_fixes_them(tmp_path):
         jm.write_text(text)
         with pytest.raises(RangebenchError, match=match):
             read_joint_map(jm)
+
+
+def test_a_skeleton_without_a_neck_bone_takes_the_heads_parent(tmp_path):
+    m = _neutral("come to me", 1, 4, fps=30.0)
+    write_skeleton_bvh(tmp_path / "s.bvh", m, {**ISSUE, "neck": "UpperChest2"})
+    clip = read_bvh(tmp_path / "s.bvh")
+    got = {k: clip.names[j] for k, j in map_joints(clip).items()}
+    assert got["neck"] == "UpperChest2" and got["head"] == "Head" and got["pelvis"] == "Hips"
+
+
+def test_cli_imports_with_a_joint_map(tmp_path):
+    from rangebench.bodies.motions import load_motion
+    from tests.conftest import run_cli
+
+    write_skeleton_bvh(tmp_path / "odd.bvh", _neutral("dancing", 1, 20, fps=30.0),
+                       {**ISSUE, "left_elbow": "Bone_07", "left_wrist": "Bone_08"})
+    (tmp_path / "map.json").write_text(json.dumps({"left_shoulder": "UpperArm_L", "left_elbow": "Bone_07",
+                                                   "left_wrist": "Bone_08"}))
+    r = run_cli("avatars", "import", tmp_path / "odd.bvh", "--out", tmp_path / "odd.npz", "--joint-map",
+                tmp_path / "map.json", "--intent", "dancing", "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["joints"]["left_elbow"] == "Bone_07" and rep["joints"]["left_collar"] == "Shoulder_L"
+    assert load_motion(tmp_path / "odd.npz").n_frames == 20

@@ -13,7 +13,9 @@ shallowest hand/wrist below that elbow; the upper arm the nearest arm joint abov
 elbow (``Arm``, ``UpperArm``, ``Shoulder``, ``Shldr``...), the clavicle the nearest arm or
 clavicle joint above that (so a CMU ``LeftShoulder`` is a clavicle, a Kinect
 ``ShoulderLeft`` an upper arm). Legs alike: knee below a thigh (``UpLeg``, ``Thigh``,
-``Hip``...), ankle below the knee, toe below the ankle (else the ankle's end site).
+``Hip``...), ankle below the knee, toe below the ankle (else the ankle's end site). The
+pelvis is the named hips joint above both thighs (else their common ancestor), the neck
+the shallowest ``Neck`` (else the head's parent).
 
 A joint map (``--joint-map FILE.json``: ``{"left_elbow": "LowerArm_L", ...}``, SMPL-X /
 COCO joint names to BVH joint names) overrides the names for the joints it gives.
@@ -166,16 +168,27 @@ def _arms_and_legs(tree: _Tree, kinds: dict, out: dict[str, int]) -> None:
         arm = _limb(tree, kinds, side, ("upperarm",), "forearm", "hand")
         if arm:
             out[f"{side}_shoulder"], out[f"{side}_elbow"], out[f"{side}_wrist"] = arm
-            collar = [a for a in tree.ancestors(arm[0]) if kinds[a] in {(side, k) for k in _ARM_KINDS}]
-            if collar:
-                out[f"{side}_collar"] = collar[0]
         leg = _limb(tree, kinds, side, ("thigh", "shin"), "shin", "foot")
         if leg:
             out[f"{side}_hip"], out[f"{side}_knee"], out[f"{side}_ankle"] = leg
-            toes = sorted((j for j, (s, k) in kinds.items() if s == side and k == "toe" and tree.below(j, leg[2])),
+
+
+def _collars_and_toes(tree: _Tree, kinds: dict, out: dict[str, int]) -> None:
+    """Per side, from the shoulder and ankle found (or mapped): the clavicle, the nearest
+    arm or clavicle joint above the upper arm; the toe, the shallowest toe joint below the
+    ankle (else the ankle's first child: DAZ feet end in an end site)."""
+    for side in ("left", "right"):
+        if f"{side}_shoulder" in out and f"{side}_collar" not in out:
+            collar = [a for a in tree.ancestors(out[f"{side}_shoulder"])
+                      if kinds[a] in {(side, k) for k in _ARM_KINDS}]
+            if collar:
+                out[f"{side}_collar"] = collar[0]
+        if f"{side}_ankle" in out and f"{side}_foot" not in out:
+            ankle = out[f"{side}_ankle"]
+            toes = sorted((j for j, (s, k) in kinds.items() if s == side and k == "toe" and tree.below(j, ankle)),
                           key=lambda j: tree.depth[j])
-            kids = [k for k, p in enumerate(tree.parents) if p == leg[2]]
-            if toes or kids:  # a missing toe: the ankle's first child (DAZ feet end in an end site)
+            kids = [k for k, p in enumerate(tree.parents) if p == ankle]
+            if toes or kids:
                 out[f"{side}_foot"] = toes[0] if toes else kids[0]
 
 
@@ -196,11 +209,14 @@ def map_joints(names: tuple[str, ...], parents: tuple[int, ...], joint_map: dict
     pelvis = _pelvis(tree, kinds, out)
     if pelvis is not None:
         out["pelvis"] = pelvis
+    if "neck" not in out and "head" in out and tree.parents[out["head"]] not in (-1, out.get("pelvis")):
+        out["neck"] = tree.parents[out["head"]]  # no neck bone: the head's parent (a chest) carries it
     for smplx, bvh_name in (joint_map or {}).items():
         if bvh_name not in names:
             raise file_error(path, f"joint map: {smplx} -> {bvh_name!r}: no such joint in the file (joints: "
                                    f"{', '.join(n for n in names if not n.endswith('_end'))})")
         out[smplx] = names.index(bvh_name)
+    _collars_and_toes(tree, kinds, out)
     return out
 
 
