@@ -1,8 +1,11 @@
-"""Process environment that must be in place before heavy libraries are imported.
+"""Process environment that heavy libraries need before they are imported.
 
 ultralytics reaches for the network (fonts, settings, weights) unless it runs offline
-with a config dir that already holds ``Arial.ttf``; pyrender needs an offscreen GL
-platform. Both are set here, once, when ``rangebench`` is imported.
+with a config dir that already holds ``Arial.ttf``; the Hugging Face hub likewise;
+pyrender needs an offscreen GL platform. ``import rangebench`` sets none of this: the
+CLI (``commands.cli.main``), the Python API calls (``rangebench.api``) and each worker
+of a parallel run call ``configure()`` before they load those libraries, and
+``render.py`` asks for its GL platform itself.
 """
 
 from __future__ import annotations
@@ -12,6 +15,10 @@ import shutil
 from pathlib import Path
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
+
+# The variables ``configure()`` may set (docs/api.md lists them).
+CONFIGURED = ("YOLO_OFFLINE", "YOLO_VERBOSE", "YOLO_CONFIG_DIR", "PYOPENGL_PLATFORM", "ANNY_CACHE_DIR",
+              "HF_HUB_OFFLINE", "RUST_LOG")
 
 
 def cache_dir() -> Path:
@@ -39,24 +46,19 @@ def _ensure_yolo_config_dir() -> Path:
     return cfg
 
 
-def _block_triton() -> None:
-    # torch imports triton lazily (torch._dynamo, pulled in by torchvision.ops). triton's
-    # bundled LLVM segfaults when Mesa's llvmpipe (pyrender/EGL) is already loaded in the
-    # process. rangebench runs torch on the CPU only, where triton is unused: make it
-    # unimportable so torch takes its "no triton" path. RANGEBENCH_ALLOW_TRITON=1 opts out.
-    import sys
-
-    if os.environ.get("RANGEBENCH_ALLOW_TRITON") != "1" and "triton" not in sys.modules:
-        sys.modules["triton"] = None  # type: ignore[assignment]
+def use_offscreen_gl() -> None:
+    """EGL for pyrender unless the user chose a platform (before pyrender is imported)."""
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 
 def configure() -> None:
-    """Set offline / headless defaults without overriding what the user set."""
-    _block_triton()
+    """Set offline / headless defaults without overriding what the user set (idempotent).
+
+    Called explicitly by the CLI, by the API calls and by parallel workers; never at import."""
     os.environ.setdefault("YOLO_OFFLINE", "1")
     os.environ.setdefault("YOLO_VERBOSE", "False")
     os.environ["YOLO_CONFIG_DIR"] = str(_ensure_yolo_config_dir())
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    use_offscreen_gl()
     os.environ.setdefault("ANNY_CACHE_DIR", str(cache_dir() / "anny"))
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     # rerun's file writer logs a failed write (a full disk) on stderr itself; the recording

@@ -8,7 +8,7 @@ full-frame render.
 
 from __future__ import annotations
 
-import os
+import sys
 import threading
 from dataclasses import dataclass
 
@@ -16,7 +16,28 @@ import numpy as np
 
 from rangebench.types import CameraModel, CameraPose
 
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+def _preload_triton() -> None:
+    # triton's bundled LLVM segfaults when it is loaded after Mesa's llvmpipe (the EGL
+    # context below), and torch imports triton lazily (torch._dynamo, pulled in by
+    # torchvision.ops and ultralytics). Loaded first, both coexist (checked: render, then
+    # torchvision.ops and torch._dynamo import fine), so it is loaded before any context.
+    from importlib.util import find_spec
+
+    if "triton" not in sys.modules and find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
+def _pyrender():
+    """pyrender, imported with an offscreen GL platform and triton loaded ahead of GL."""
+    if "pyrender" not in sys.modules:
+        from rangebench.env import use_offscreen_gl
+
+        use_offscreen_gl()
+        _preload_triton()
+    import pyrender
+
+    return pyrender
 
 # OpenCV camera (x right, y down, z forward) -> OpenGL camera (x right, y up, z back).
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0])
@@ -61,7 +82,7 @@ class RenderResult:
 
 
 def _to_pyrender_mesh(item: MeshItem):
-    import pyrender
+    pyrender = _pyrender()
     import trimesh
 
     v = np.asarray(item.vertices_m, np.float64)
@@ -100,7 +121,7 @@ class Renderer:
         self._lock = threading.Lock()
 
     def _renderer(self, w: int, h: int):
-        import pyrender
+        pyrender = _pyrender()
 
         key = (w, h)
         r = self._renderers.get(key)
@@ -120,7 +141,7 @@ class Renderer:
                viewport: tuple[int, int, int, int] | None = None, light: Light | None = None,
                znear_m: float = 0.05, zfar_m: float = 5000.0, prepared=None) -> RenderResult:
         """Render meshes (or ``prepared`` pyrender meshes from ``prepare``) into a viewport."""
-        import pyrender
+        pyrender = _pyrender()
 
         light = light or Light()
         x0, y0, w, h = viewport or (0, 0, cam.width_px, cam.height_px)
@@ -211,7 +232,7 @@ def mesh_from_arrays(vertices_m: np.ndarray, faces: np.ndarray, vertex_colors: n
     metres, ``faces`` (m, 3), ``vertex_colors`` (n, 3|4) uint8 or None (then
     ``color_rgba``); ``normals`` (n, 3) or None (computed). Pass the result to
     ``Renderer.render(..., prepared=[mesh])``."""
-    import pyrender
+    pyrender = _pyrender()
 
     v = np.asarray(vertices_m, np.float32)
     nrm = vertex_normals(v, faces) if normals is None else normals

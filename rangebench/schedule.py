@@ -200,6 +200,9 @@ def running_marker(running_dir: str | Path, key: str, attempt: int = 1) -> Path:
 
 def _attempt(fn, args, key: str, attempt: int, running_dir: str | None, threads: int) -> tuple:
     """Run one attempt of a unit in a worker: ("ok", value, seconds, worker) or ("err", cause, seconds, worker)."""
+    from rangebench.env import configure
+
+    configure()  # a spawned or Ray worker starts with none of the offline / headless settings
     _set_threads(threads)
     _mark_running(running_dir, key, attempt)
     t0 = time.perf_counter()

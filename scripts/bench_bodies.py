@@ -84,4 +84,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    from rangebench.env import configure
+
+    configure()  # offline / headless settings (import rangebench sets none)
     main()

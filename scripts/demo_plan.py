@@ -191,4 +191,7 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
+    from rangebench.env import configure
+
+    configure()  # offline / headless settings (import rangebench sets none)
     main()

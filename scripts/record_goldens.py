@@ -105,4 +105,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    from rangebench.env import configure
+
+    configure()  # offline / headless settings (import rangebench sets none)
     raise SystemExit(main())

@@ -5,7 +5,11 @@ from pathlib import Path
 
 import pytest
 
-import rangebench  # noqa: F401  (sets the offline/headless environment before torch or pyrender load)
+from rangebench.env import configure
+
+# The offline / headless settings the CLI and the API calls apply, for tests that call
+# library functions directly (``import rangebench`` sets nothing).
+configure()
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -18,8 +18,10 @@ PKG = Path(__file__).resolve().parent.parent / "rangebench"
 # The protocol interface and registry (``rangebench/protocols/__init__.py``) is at the
 # bottom, so place and eval can ask it for a protocol; the protocol plugins it finds at
 # run time (``protocols/park.py``, ...) are near the top, since they use every stage.
+# The Python API (``api``) sits on top of the stages, and the package root above it: it
+# only re-exports the API's names, lazily (``import rangebench`` imports nothing).
 LAYERS = [
-    {"__init__", "__main__", "types", "errors", "boxes", "camera", "env", "runio", "runfolder", "video", "render",
+    {"__main__", "types", "errors", "boxes", "camera", "env", "runio", "runfolder", "video", "render",
      "progress", "binning", "schedule", "protocol interface"},
     {"telemetry"},
     {"detect"},
@@ -33,7 +35,9 @@ LAYERS = [
     {"replay"},
     {"protocols"},
     {"study"},
+    {"api"},
     {"commands"},
+    {"__init__"},
 ]
 LAYER_OF = {unit: i for i, units in enumerate(LAYERS) for unit in units}
 
@@ -108,7 +112,7 @@ def test_no_module_imports_a_later_layer():
         for target, line in targets.items():
             dst = unit_of(target)
             if dst == "__init__" and target == "rangebench" and src != "__init__":
-                continue  # the package root only sets the environment
+                continue  # ``from rangebench import progress`` imports the submodule, not the root's API
             if LAYER_OF.get(dst, -1) > LAYER_OF.get(src, -1):
                 bad.append(f"{mod}:{line} imports {target} ({dst} is above {src})")
     assert not bad, "\n".join(bad)

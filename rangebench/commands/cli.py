@@ -64,6 +64,9 @@ def _click_exceptions():
 def main(argv: list[str] | None = None) -> None:
     """Entry point: bad input ends in one line on stderr, exit code 1 (a bad value in a
     file or option the library checks) or 2 (an option the command line itself refuses)."""
+    from rangebench.env import configure
+
+    configure()  # offline / headless settings for this process (never at import)
     ex = _click_exceptions()
     try:
         rv = app(args=argv, standalone_mode=False)
