@@ -376,7 +376,6 @@ class GroundTruthInstance:
     ground_range_m: float
     altitude_m: float
     pixel_height: float
-    fits_in_tile: bool
     occluded_fraction: float = 0.0
     extra: dict = field(default_factory=dict)
 

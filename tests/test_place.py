@@ -153,7 +153,8 @@ def test_pycocotools_loads_ground_truth(tiny_run):
     assert len(anns) == 18  # 3 characters in all 6 frames
     for a in anns:
         assert len(a["keypoints"]) == 51 and a["num_keypoints"] == sum(v > 0 for v in a["keypoints"][2::3])
-        assert a["source"] == "avatar" and a["fits_in_tile"] is True  # small boxes inside one 384x216 "tile"
+        # fits_in_tile is not stored: eval computes it against the tiles it sweeps (evaluate.tile_fit)
+        assert a["source"] == "avatar" and "fits_in_tile" not in a
     assert coco.loadCats(1)[0]["skeleton"][0] == [16, 14]
 
 

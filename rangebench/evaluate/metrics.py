@@ -88,7 +88,7 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
                                      "intent": a.get("intent"), "static": bool(a.get("static", False)),
                                      "source_view_elevation_deg": a.get("source_view_elevation_deg"),
                                      "frames": [], "matched": [], "kpts": [], "elev": [],
-                                     "dist": [], "ground": [], "height": [], "oks": [], "fits": []})
+                                     "dist": [], "ground": [], "height": [], "oks": []})
             r["frames"].append(f)
             d = int(m.det_idx[j])
             r["matched"].append(d >= 0)
@@ -98,7 +98,6 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
             r["dist"].append(float(a.get("distance_m", math.nan)))
             r["ground"].append(float(a.get("ground_range_m", math.nan)))
             r["height"].append(float(a.get("pixel_height", math.nan)))
-            r["fits"].append(bool(a.get("fits_in_tile", True)))
             r["elev"].append(float(a.get("view_elevation_deg", math.nan)))
     rows = []
     for key in sorted(acc):
@@ -117,7 +116,7 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
             "distance_max_m": float(np.nanmax(r["dist"])) if n and np.isfinite(r["dist"]).any() else math.nan,
             "ground_range_m": _nanmean(r["ground"]),
             "pixel_height": _nanmean(r["height"]),
-            "fits_in_tile_fraction": float(np.mean(r["fits"])) if n else math.nan,
+            "fits_in_tile_fraction": math.nan,  # eval fills it against the swept layout (evaluate.tile_fit)
             "view_elevation_deg": _nanmean(r["elev"]), "source_view_elevation_deg": r["source_view_elevation_deg"],
             "static": r["static"],
             "first_frame": int(r["frames"][0]), "last_frame": int(r["frames"][-1]),

@@ -32,6 +32,7 @@ from rangebench.evaluate.metrics import (
     match_frames,
     range_text,
 )
+from rangebench.evaluate.tile_fit import swept_tiles, with_fits_in_tile
 from rangebench.runfolder import (
     DETECTIONS,
     EVAL_MANIFEST,
@@ -394,6 +395,8 @@ def _run_eval(opts: EvalOptions) -> dict:
     results, tracked.dets, tracker = _store(run, out, tracked, key, frames, source)
     clock.lap("detections_io_s")
     scored = protocol.rows(run, tracked, frames, opts.iou_min)
+    scored.rows = with_fits_in_tile(scored.rows, run.gt, scored.matches,
+                                    swept_tiles(run.camera.width_px, run.camera.height_px, tile_cfg, tiler))
     scored.tracks_doc = {"tracker": tracker, **scored.tracks_doc}
     intent_note, intent_classifier = _intent(opts, scored, tracked.dets)
     clock.lap("metrics_s")

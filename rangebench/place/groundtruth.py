@@ -47,7 +47,7 @@ def annotation(inst: GroundTruthInstance) -> dict:
             "character_id": int(inst.character_id), "sequence": int(inst.sequence), "source": inst.source,
             "intent": inst.intent, "distance_m": round(float(inst.distance_m), 4),
             "ground_range_m": round(float(inst.ground_range_m), 4), "altitude_m": round(float(inst.altitude_m), 4),
-            "pixel_height": round(float(inst.pixel_height), 3), "fits_in_tile": bool(inst.fits_in_tile),
+            "pixel_height": round(float(inst.pixel_height), 3),
             "occluded_fraction": round(float(inst.occluded_fraction), 4),
             "foot_px": [round(float(inst.foot_px[0]), 3), round(float(inst.foot_px[1]), 3)],
             **{k: (round(v, 3) if isinstance(v, float) else v) for k, v in inst.extra.items() if k in VIEW_FIELDS}}

@@ -13,7 +13,6 @@ from typing import Callable
 import numpy as np
 
 from rangebench import camera
-from rangebench.detect.tiling import fits_in_tile, tile_grid
 from rangebench.place import groundtruth as gtmod
 from rangebench.place.blend import FootageLook
 from rangebench.place.characters import AvatarCharacter, CutoutCharacter, CutoutFrames
@@ -82,7 +81,7 @@ class _Encoder:
             raise self._err
 
 
-def _instance(frame: int, p: Placement, layer, drawn, cam, pose, tiles) -> GroundTruthInstance | None:
+def _instance(frame: int, p: Placement, layer, drawn, cam, pose) -> GroundTruthInstance | None:
     """Ground truth of one drawn character in one frame; None when no part is in the image."""
     box = drawn.xyxy_px or drawn.full_xyxy_px
     if box is None:
@@ -99,7 +98,7 @@ def _instance(frame: int, p: Placement, layer, drawn, cam, pose, tiles) -> Groun
         frame=frame, character_id=p.character_id, sequence=p.sequence, source=p.source, intent=p.intent,
         xyxy_px=box, kpt_xy_px=np.nan_to_num(layer.kpt_xy_px), kpt_vis=drawn.kpt_vis,
         foot_px=(float(pf.uv_px[0, 0]), float(pf.uv_px[0, 1])), distance_m=dist, ground_range_m=ground,
-        altitude_m=alt, pixel_height=hpx, fits_in_tile=fits_in_tile(box, tiles),
+        altitude_m=alt, pixel_height=hpx,
         occluded_fraction=drawn.occluded_fraction, extra=extra)
 
 
@@ -117,7 +116,6 @@ class Placer:
         self.light = Light(direction_world=tuple(self.sun), intensity=float(stats.get("light_intensity", 3.0)),
                            ambient=float(stats.get("light_ambient", 0.35)))
         self.renderer = Renderer()
-        self.tiles = tile_grid(self.cam.width_px, self.cam.height_px)  # the sweep's default tiles
         self._cutouts = {c["name"]: c for c in cutouts}
         self._cutout_frames: dict[str, CutoutFrames] = {}
         self._body = None
@@ -200,7 +198,7 @@ class Placer:
                     seq = sequence_of(g) if sequence_of else span.index
                     images.append(gtmod.image_entry(g, seq, cam.width_px, cam.height_px, video_name))
                     for (p, layer), d in zip(pairs, drawn):
-                        inst = _instance(g, replace(p, sequence=seq), layer, d, cam, pose, self.tiles)
+                        inst = _instance(g, replace(p, sequence=seq), layer, d, cam, pose)
                         if inst is None:
                             continue
                         ann = gtmod.annotation(inst)
