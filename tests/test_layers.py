@@ -15,9 +15,10 @@ PKG = Path(__file__).resolve().parent.parent / "rangebench"
 # detect and viz sit below the stages that feed them: scenes segment ground with a
 # segmentation model and bodies extract cutouts with the pose model (detect), and
 # place, evaluate and replay write their Rerun recordings and figures through viz.
-# The protocol interface and registry (``rangebench/protocols/__init__.py``) is at the
-# bottom, so place and eval can ask it for a protocol; the protocol plugins it finds at
-# run time (``protocols/park.py``, ...) are near the top, since they use every stage.
+# The protocol contract and registry (``rangebench/protocols/__init__.py`` and ``base.py``)
+# are at the bottom, so place and eval can ask for a protocol; the plugins the registry
+# loads by name with importlib (its built-in table and the ``rangebench.protocols`` entry
+# points, ``PLUGINS`` below) are near the top, since they use the stages.
 # The Python API (``api``) sits on top of the stages, and the package root above it: it
 # only re-exports the API's names, lazily (``import rangebench`` imports nothing).
 LAYERS = [
@@ -48,10 +49,27 @@ def module_name(path: Path) -> str:
     return name[: -len(".__init__")] if name.endswith(".__init__") else name
 
 
+def registered_plugins() -> dict[str, str]:
+    """name -> "module:attr" of every protocol the registry loads with importlib: its
+    built-in table, the entry points pyproject declares and those installed."""
+    import tomllib
+
+    from rangebench import protocols
+
+    declared = tomllib.loads((PKG.parent / "pyproject.toml").read_text())["project"]["entry-points"]
+    return {**protocols.BUILTIN, **declared.get(protocols.ENTRY_POINT_GROUP, {}), **protocols._entry_points()}
+
+
+PLUGINS = {target.split(":")[0] for target in registered_plugins().values()}
+
+
 def unit_of(module: str) -> str:
     """``rangebench.place.run`` -> ``place``; ``rangebench.camera`` -> ``camera``; ``rangebench`` -> ``__init__``;
-    ``rangebench.protocols`` (the package's own module) -> ``protocol interface``."""
-    if module == "rangebench.protocols":
+    a module the protocol registry loads by name (``PLUGINS``) -> ``protocols``; the rest of
+    ``rangebench.protocols`` (registry, contract) -> ``protocol interface``."""
+    if module in PLUGINS:
+        return "protocols"
+    if module == "rangebench.protocols" or module.startswith("rangebench.protocols."):
         return "protocol interface"
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else "__init__"
@@ -187,3 +205,28 @@ def _imports_from_source(src: str, package: str):
     with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
         f.write(src)
     return imports_of(Path(f.name), package)
+
+
+def test_registrations_name_plugin_modules_that_exist():
+    """The importlib targets the registry loads are real modules of the plugin layer;
+    pyproject's entry points and the built-in fallback table agree; the interface
+    imports no plugin (it loads them by name only)."""
+    import tomllib
+
+    from rangebench import protocols
+
+    declared = tomllib.loads((PKG.parent / "pyproject.toml").read_text())["project"]["entry-points"]
+    assert declared[protocols.ENTRY_POINT_GROUP] == protocols.BUILTIN
+    for name, target in registered_plugins().items():
+        module, _, attr = target.partition(":")
+        assert _exists(module) or not module.startswith("rangebench."), f"{name}: {module} not found"
+        if module.startswith("rangebench."):
+            assert module in GRAPH and attr in module_source(module), f"{name}: {target}"
+    interface = [m for m in GRAPH if unit_of(m) == "protocol interface"]
+    assert "rangebench.protocols" in interface and "rangebench.protocols.base" in interface
+    assert not [(m, t) for m in interface for t in GRAPH[m] if t in PLUGINS]
+
+
+def module_source(module: str) -> str:
+    p = PKG.parent.joinpath(*module.split("."))
+    return (p.with_suffix(".py") if p.with_suffix(".py").exists() else p / "__init__.py").read_text()

@@ -76,11 +76,12 @@ def test_a_third_protocol_is_one_file(walkby, tmp_path):
 
 
 def test_an_unknown_protocol_is_one_clear_error(tmp_path):
-    from rangebench.evaluate.pipeline import EvalOptions
+    from rangebench.evaluate.pipeline import EvalOptions, run_eval
     from rangebench.runfolder import load_run
 
     with pytest.raises(RangebenchError, match=r"protocol: expected one of park, resort, got 'robot'"):
         EvalOptions(run=tmp_path, protocol="robot")
     build_run(tmp_path / "r", n_frames=2, protocol="walkby")  # written by a protocol this process does not know
+    assert load_run(tmp_path / "r").protocol == "walkby"  # the run folder's reader knows no protocol
     with pytest.raises(RangebenchError, match=r"manifest.json: protocol: expected one of 'park', 'resort', got 'walkby'"):
-        load_run(tmp_path / "r")
+        run_eval(EvalOptions(run=tmp_path / "r", rerun=False, progress=False))

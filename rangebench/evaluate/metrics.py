@@ -8,7 +8,6 @@ a character that was never matched) and becomes null in JSON.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -16,6 +15,7 @@ import numpy as np
 from rangebench.binning import assign_bins, bin_label, first_crossing
 from rangebench.evaluate import range_fit
 from rangebench.evaluate.matching import IOU_MATCH, KPT_CONF_VISIBLE, match_frame, oks, visible_keypoints
+from rangebench.protocols.base import FrameMatch  # noqa: F401  (the contract's type, re-exported)
 from rangebench.runfolder import GroundTruthSet, is_visible  # noqa: F401  (the ground truth's owner)
 from rangebench.types import PoseDetections
 
@@ -34,17 +34,6 @@ def annotation_series(ann: dict) -> str:
     """The series of a ground-truth annotation; runs made before series existed say only
     ``source`` (``avatar`` / ``cutout``)."""
     return ann.get("series") or ann.get("source", "avatar")
-
-
-@dataclass
-class FrameMatch:
-    """Matching result of one frame: for each GT annotation of the frame (in
-    ``GroundTruthSet.by_frame`` order) the detection index (-1 none), IoU and OKS."""
-
-    ann_idx: np.ndarray  # (n_gt,) indices into GroundTruthSet.annotations
-    det_idx: np.ndarray  # (n_gt,)
-    iou: np.ndarray  # (n_gt,)
-    oks: np.ndarray  # (n_gt,) NaN where unmatched
 
 
 def match_frames(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections], frames: Sequence[int],

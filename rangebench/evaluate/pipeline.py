@@ -12,7 +12,7 @@ import logging
 import math
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -33,6 +33,7 @@ from rangebench.evaluate.metrics import (
     range_text,
 )
 from rangebench.evaluate.tile_fit import swept_tiles, with_fits_in_tile
+from rangebench.protocols.base import Scored, Tracked  # noqa: F401  (the contract's types, re-exported)
 from rangebench.runfolder import (
     DETECTIONS,
     EVAL_MANIFEST,
@@ -81,31 +82,6 @@ class EvalOptions:
             raise file_error(self.detections_file, "detections file not found")
         if self.protocol is not None:
             protocols.get(self.protocol)  # one clear error naming the known protocols
-
-
-@dataclass
-class Tracked:
-    """A protocol's tracking of the evaluated frames: the detections with track ids,
-    ``tracker`` (None: keep the one the cached detections were stored with) and its
-    per-frame ``track`` (frame -> detection index of the followed person; protocols
-    that follow one person)."""
-
-    dets: dict[int, PoseDetections]
-    tracker: str | None
-    track: dict[int, int | None] | None = None
-
-
-@dataclass
-class Scored:
-    """A protocol's per-character rows (one per character per sequence, ``metrics.json``),
-    with what the rest of eval needs: ``per_char[(sequence, character_id)]`` = (frames,
-    detection index per frame, -1 none) for intent, the GT ``matches`` per frame (for OKS
-    AP and the recording; {} without matching) and ``tracks_doc`` (``tracks.json``)."""
-
-    rows: list[dict]
-    per_char: dict[tuple[int, int], tuple[list[int], list]]
-    matches: dict[int, FrameMatch] = field(default_factory=dict)
-    tracks_doc: dict = field(default_factory=dict)
 
 
 # ----------------------------------------------------------------------------- detections I/O
@@ -383,7 +359,7 @@ def _run_eval(opts: EvalOptions) -> dict:
     edges = parse_bins(opts.bins)
     run = load_run(opts.run)
     rf.check_videos(run, for_rerun=opts.rerun)  # before any sweeping: the video holds every frame and decodes
-    protocol = protocols.get(opts.protocol or run.protocol)
+    protocol = protocols.get(opts.protocol or _manifest_protocol(run))
     protocol.check_run(run)
     frames = list(range(0, run.n_frames, int(opts.stride)))
     clock.lap("load_s")
@@ -423,6 +399,15 @@ def _run_eval(opts: EvalOptions) -> dict:
 
     clear_units(run.path)  # the sweep's unit files, kept until the committed detections.json holds them
     return result
+
+
+def _manifest_protocol(run: RunFolder) -> str:
+    """The run's protocol, one line naming manifest.json when no plugin has that name."""
+    known = protocols.names()
+    if run.protocol not in known:
+        raise file_error(run.path / rf.MANIFEST,
+                         f"protocol: expected one of {', '.join(map(repr, known))}, got {run.protocol!r}")
+    return run.protocol
 
 
 def _detections(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], clock):

@@ -14,7 +14,10 @@ import numpy as np
 from rangebench import camera
 from rangebench.errors import RangebenchError, field_error
 from rangebench.place.config import bin_index, bin_labels
+from rangebench.protocols.base import SequenceSpan
 from rangebench.types import INTENTS, Placement
+
+__all__ = ["SequenceSpan", "facing_camera_yaw", "plan_sequence", "sequence_spans"]
 
 log = logging.getLogger(__name__)
 
@@ -22,17 +25,6 @@ log = logging.getLogger(__name__)
 PLAN_HEIGHT_M = 1.8
 MIN_SEPARATION_M = 1.5
 EDGE_MARGIN_PX = 2.0
-
-
-@dataclass(frozen=True)
-class SequenceSpan:
-    index: int
-    frame_start: int
-    frame_stop: int  # exclusive
-
-    @property
-    def frames(self) -> range:
-        return range(self.frame_start, self.frame_stop)
 
 
 def sequence_spans(n_frames: int, sequence_length: int, n_sequences: int | None = None) -> list[SequenceSpan]:
@@ -187,7 +179,7 @@ def plan_sequence(scene, span: SequenceSpan, n_characters: int, n_cutouts: int, 
         near = np.linalg.norm(cand.points_m[:, :2] - cand.points_m[i, :2], axis=1) < MIN_SEPARATION_M
         free &= ~near & ~_overlaps(cand.boxes_px[i], cand.boxes_px)
         anchor = cand.points_m[i]
-        yaw = _facing_camera_yaw(anchor, mid.position_m) + float(rng.uniform(-np.pi / 4, np.pi / 4))
+        yaw = facing_camera_yaw(anchor, mid.position_m) + float(rng.uniform(-np.pi / 4, np.pi / 4))
         cid = state.next_character_id
         state.next_character_id += 1
         if kind == "cutout":
@@ -205,7 +197,7 @@ def plan_sequence(scene, span: SequenceSpan, n_characters: int, n_cutouts: int, 
     return placements
 
 
-def _facing_camera_yaw(anchor_m, camera_m) -> float:
+def facing_camera_yaw(anchor_m, camera_m) -> float:
     """Yaw (about +z, counter-clockwise) that turns a character facing +y towards the camera."""
     dx, dy = camera_m[0] - anchor_m[0], camera_m[1] - anchor_m[1]
     return float(np.arctan2(-dx, dy))

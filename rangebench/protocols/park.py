@@ -10,12 +10,11 @@ import numpy as np
 
 from rangebench.errors import file_error
 from rangebench.evaluate.metrics import match_frames, park_rows
-from rangebench.evaluate.pipeline import Scored, Tracked
 from rangebench.place.config import placement_edges
-from rangebench.place.jobs import Job, PlacePlan
 from rangebench.place.motion_source import placement_intents
-from rangebench.place.plan import IntentDealer, PlanState, SequenceSpan, plan_sequence, sequence_spans
-from rangebench.protocols import Protocol, register
+from rangebench.place.plan import IntentDealer, PlanState, plan_sequence, sequence_spans
+from rangebench.protocols import register
+from rangebench.protocols.base import Job, PlacePlan, Protocol, Scored, SequenceSpan, Tracked
 from rangebench.runfolder import GROUND_TRUTH
 from rangebench.track import ByteTrackAdapter
 from rangebench.types import Placement

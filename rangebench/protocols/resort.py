@@ -20,11 +20,10 @@ from rangebench import camera
 from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.matching import iou_matrix
 from rangebench.evaluate.metrics import annotation_series, resort_rows
-from rangebench.evaluate.pipeline import Scored, Tracked
-from rangebench.place.jobs import Job, PlacePlan
 from rangebench.place.motion_source import placement_intents
-from rangebench.place.plan import PLAN_HEIGHT_M, SequenceSpan, _facing_camera_yaw
-from rangebench.protocols import Protocol, register
+from rangebench.place.plan import PLAN_HEIGHT_M, facing_camera_yaw
+from rangebench.protocols import register
+from rangebench.protocols.base import Job, PlacePlan, Protocol, Scored, SequenceSpan, Tracked
 from rangebench.track import central_track
 from rangebench.types import Placement
 
@@ -99,7 +98,7 @@ def plan_subjects(cfg, scene) -> tuple[int, int, list]:
     plans = []
     for k, intent in enumerate(intents):
         path = subject_path(scene, n, rng, away=(k % 2 == 0))
-        yaw = _facing_camera_yaw(path[n // 2], scene.poses[n // 2].position_m)
+        yaw = facing_camera_yaw(path[n // 2], scene.poses[n // 2].position_m)
         plans.append((Placement(k, "avatar", f"{intent}#{k}", intent, tuple(path[0]), yaw, k * per_clip, 0, n,
                                 float(rng.uniform(1.6, 1.9))), path))
     return n, per_clip, plans

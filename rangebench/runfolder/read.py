@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rangebench import protocols
 from rangebench.camera import GeoReference
 from rangebench.errors import RangebenchError, file_error
 from rangebench.runfolder.formats import from_coco_results
@@ -117,10 +116,9 @@ def load_run(path: str | Path) -> RunFolder:
     recover(path, discard=False)  # an eval killed while committing its outputs: finish that
     man = read_json(path / MANIFEST, "run manifest", dict)
     check_manifest_format(path / MANIFEST, man)
-    protocol = man.get("protocol", "park")
-    known = protocols.names()
-    if protocol not in known:
-        raise file_error(path / MANIFEST, f"protocol: expected one of {', '.join(map(repr, known))}, got {protocol!r}")
+    protocol = man.get("protocol", "park")  # eval checks it names a known protocol (runfolder knows none)
+    if not isinstance(protocol, str):
+        raise file_error(path / MANIFEST, f"protocol: expected a protocol name, got {protocol!r}")
     cam = read_camera(path / CAMERA)
     clips = []
     if man.get("clips"):

@@ -233,7 +233,18 @@ class SceneConfig(_Strict):
     geo: GeoConfig = GeoConfig()
     procedural: ProceduralConfig | None = None
     user: UserConfig | None = None
+    # the study protocol place follows (rangebench.protocols); None: the one that claims the scene, else park
+    protocol: str | None = None
     _source_path: Path | None = PrivateAttr(default=None)
+
+    @field_validator("protocol")
+    @classmethod
+    def _known_protocol(cls, v: str | None) -> str | None:
+        from rangebench import protocols
+
+        if v is not None and v not in protocols.names():
+            raise ValueError(f"one of {', '.join(protocols.names())}")
+        return v
 
     @model_validator(mode="after")
     def _kind(self):
@@ -252,7 +263,9 @@ class SceneConfig(_Strict):
 
     def digest(self, **extra) -> str:
         """Short content hash of the config plus ``extra`` (the footage cache key)."""
-        blob = json.dumps({"cfg": self.model_dump(mode="json"), **extra}, sort_keys=True, default=str)
+        # the protocol does not change the footage: scenes that name one share its cache
+        blob = json.dumps({"cfg": self.model_dump(mode="json", exclude={"protocol"}), **extra}, sort_keys=True,
+                          default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
