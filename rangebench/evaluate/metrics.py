@@ -8,7 +8,6 @@ a character that was never matched) and becomes null in JSON.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -16,6 +15,7 @@ import numpy as np
 from rangebench.binning import assign_bins, bin_label, first_crossing
 from rangebench.evaluate import range_fit
 from rangebench.evaluate.matching import IOU_MATCH, KPT_CONF_VISIBLE, match_frame, oks, visible_keypoints
+from rangebench.protocols.base import FrameMatch  # noqa: F401  (the contract's type, re-exported)
 from rangebench.runfolder import GroundTruthSet, is_visible  # noqa: F401  (the ground truth's owner)
 from rangebench.types import INTENTS, NONE_INTENT, PoseDetections
 
@@ -34,17 +34,6 @@ def annotation_series(ann: dict) -> str:
     """The series of a ground-truth annotation; runs made before series existed say only
     ``source`` (``avatar`` / ``cutout``)."""
     return ann.get("series") or ann.get("source", "avatar")
-
-
-@dataclass
-class FrameMatch:
-    """Matching result of one frame: for each GT annotation of the frame (in
-    ``GroundTruthSet.by_frame`` order) the detection index (-1 none), IoU and OKS."""
-
-    ann_idx: np.ndarray  # (n_gt,) indices into GroundTruthSet.annotations
-    det_idx: np.ndarray  # (n_gt,)
-    iou: np.ndarray  # (n_gt,)
-    oks: np.ndarray  # (n_gt,) NaN where unmatched
 
 
 def match_frames(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections], frames: Sequence[int],
@@ -88,7 +77,7 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
                                      "intent": a.get("intent"), "static": bool(a.get("static", False)),
                                      "source_view_elevation_deg": a.get("source_view_elevation_deg"),
                                      "frames": [], "matched": [], "kpts": [], "elev": [],
-                                     "dist": [], "ground": [], "height": [], "oks": [], "fits": []})
+                                     "dist": [], "ground": [], "height": [], "oks": []})
             r["frames"].append(f)
             d = int(m.det_idx[j])
             r["matched"].append(d >= 0)
@@ -98,7 +87,6 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
             r["dist"].append(float(a.get("distance_m", math.nan)))
             r["ground"].append(float(a.get("ground_range_m", math.nan)))
             r["height"].append(float(a.get("pixel_height", math.nan)))
-            r["fits"].append(bool(a.get("fits_in_tile", True)))
             r["elev"].append(float(a.get("view_elevation_deg", math.nan)))
     rows = []
     for key in sorted(acc):
@@ -117,7 +105,7 @@ def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
             "distance_max_m": float(np.nanmax(r["dist"])) if n and np.isfinite(r["dist"]).any() else math.nan,
             "ground_range_m": _nanmean(r["ground"]),
             "pixel_height": _nanmean(r["height"]),
-            "fits_in_tile_fraction": float(np.mean(r["fits"])) if n else math.nan,
+            "fits_in_tile_fraction": math.nan,  # eval fills it against the swept layout (evaluate.tile_fit)
             "view_elevation_deg": _nanmean(r["elev"]), "source_view_elevation_deg": r["source_view_elevation_deg"],
             "static": r["static"],
             "first_frame": int(r["frames"][0]), "last_frame": int(r["frames"][-1]),
