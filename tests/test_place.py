@@ -453,3 +453,22 @@ def test_resort_subject_intents_pool():
     assert sorted(eleven) == sorted(INTENTS + ("none",))
     with pytest.raises(RangebenchError, match="resort_intents: expected 1..10, got 11"):
         PlaceConfig(resort_intents=11)
+
+
+def test_none_share_deals_that_share_of_none_and_checks_its_value():
+    from rangebench.errors import RangebenchError
+    from rangebench.place import PlaceConfig
+    from rangebench.place.motion_source import dealt_intents
+    from rangebench.place.plan import IntentDealer
+
+    assert dealt_intents(PlaceConfig()) == dealt_intents(PlaceConfig(with_none=False)) and "none" not in dealt_intents(PlaceConfig())
+    assert dealt_intents(PlaceConfig(with_none=True)).count("none") == 1  # one in 11, as before
+    half = PlaceConfig(none_share=0.5)
+    assert half.with_none and dealt_intents(half).count("none") == 10 and len(dealt_intents(half)) == 20
+    dealer = IntentDealer(np.random.default_rng(3), dealt_intents(PlaceConfig(none_share=0.25)))
+    drawn = [dealer.next() for _ in range(13 * 4)]  # 4 rounds of 10 signals + 3 none
+    assert drawn.count("none") == 12 and len(set(drawn) - {"none"}) == 10
+    assert PlaceConfig(seed=4).fingerprint() == PlaceConfig(seed=4, none_share=None).fingerprint()
+    assert PlaceConfig(none_share=0.5).fingerprint() != PlaceConfig(with_none=True).fingerprint()
+    with pytest.raises(RangebenchError, match="none_share.*between 0 and 1"):
+        PlaceConfig(none_share=1.0)

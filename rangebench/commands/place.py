@@ -42,7 +42,7 @@ def parse_range(text: str) -> tuple[float, float]:
 
 
 def place_config(*, scene, seed, sequences, characters, cutouts, cutout_source, body, size, sequence_length, intents,
-                 seconds, motions, with_none, range_m, **_):
+                 seconds, motions, with_none, range_m, none_share=None, **_):
     """The ``PlaceConfig`` of `rangebench place`'s options (by their parameter names;
     others are ignored), as the command builds it (``scripts/demo_plan.py`` too)."""
     from rangebench.place import PlaceConfig
@@ -51,7 +51,7 @@ def place_config(*, scene, seed, sequences, characters, cutouts, cutout_source, 
                        cutout_source=cutout_source, body=body, size=parse_size(size) if size else None,
                        sequence_length=sequence_length, resort_intents=intents, resort_seconds=seconds,
                        motions=str(Path(motions).resolve()) if motions else None, with_none=with_none,
-                       range_m=parse_range(range_m) if range_m else None)
+                       range_m=parse_range(range_m) if range_m else None, none_share=none_share)
 
 
 def register(app: typer.Typer) -> None:
@@ -75,6 +75,8 @@ def register(app: typer.Typer) -> None:
                                                "avatars; intents from its intents.json or the file names."),
         with_none: bool = typer.Option(False, "--with-none", help="Also deal 'none' (walking, idling, looking "
                                        "around...: not signalling) to avatars, as an eleventh intent."),
+        none_share: Optional[float] = typer.Option(None, "--none-share", help="Park: share of avatars dealt 'none' "
+                                                   "(e.g. 0.5 for a false-signal rate; implies --with-none)."),
         range_m: Optional[str] = typer.Option(None, "--range-m", help="Park: place characters only at slant "
                                               "ranges LO,HI metres (e.g. 40,80), stratified over the bins between."),
         as_json: bool = JSON_OPTION,
@@ -85,7 +87,8 @@ def register(app: typer.Typer) -> None:
 
         cfg = place_config(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
                            cutout_source=cutout_source, body=body, size=size, sequence_length=sequence_length,
-                           intents=intents, seconds=seconds, motions=motions, with_none=with_none, range_m=range_m)
+                           intents=intents, seconds=seconds, motions=motions, with_none=with_none, range_m=range_m,
+                           none_share=none_share)
         from rangebench.runio import disk_full_is_one_line, runs_root
 
         with disk_full_is_one_line(out or runs_root()):

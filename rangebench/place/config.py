@@ -86,6 +86,8 @@ class PlaceConfig:
     motions: str | None = None
     # deal "none" (not signalling: walking, idling, ...) to avatars as an eleventh intent
     with_none: bool = False
+    # Park: the share of avatars dealt ``none`` (implies with_none; default 1 in 11, one per round)
+    none_share: float | None = None
     # Park: place characters only at slant ranges in [lo, hi) m (an adaptive study aims its next sequence)
     range_m: tuple[float, float] | None = None
 
@@ -100,6 +102,7 @@ class PlaceConfig:
         _check_choice("body", self.body, BODIES)
         if self.sequence_length is not None and self.sequence_length < 2:
             raise field_error("sequence_length", f"expected at least 2 frames, got {self.sequence_length}")
+        self._check_none_share()
         most = 11 if self.with_none else 10  # one clip per intent
         if not 1 <= self.resort_intents <= most:
             raise field_error("resort_intents", f"expected 1..{most}, got {self.resort_intents}")
@@ -113,11 +116,19 @@ class PlaceConfig:
                 raise field_error("size", f"expected even width and height of at least 64 px, got {w}x{h}")
             object.__setattr__(self, "size", (int(w), int(h)))
 
+    def _check_none_share(self) -> None:
+        if self.none_share is None:
+            return
+        if not 0 < self.none_share < 1:
+            raise field_error("none_share", f"expected a share between 0 and 1 (e.g. 0.5), got {self.none_share}")
+        object.__setattr__(self, "with_none", True)
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["size"] = list(self.size) if self.size else None
         d["range_m"] = list(self.range_m) if self.range_m else None
-        for k, off in (("motions", None), ("with_none", False), ("range_m", None)):
+        for k, off in (("motions", None), ("with_none", False), ("range_m", None),
+                       ("none_share", None)):
             if d[k] == off:
                 del d[k]  # runs without these options keep their fingerprint
         return d

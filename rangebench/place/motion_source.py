@@ -26,6 +26,18 @@ def placement_intents(cfg) -> tuple[str, ...]:
     return INTENTS + ((NONE_INTENT,) if cfg.with_none else ())
 
 
+def dealt_intents(cfg) -> tuple[str, ...]:
+    """One round of the Park dealer: ``placement_intents`` with ``none`` repeated so that
+    it makes up ``cfg.none_share`` of the round (as near as whole copies allow)."""
+    pool = placement_intents(cfg)
+    share = cfg.none_share
+    if share is None or NONE_INTENT not in pool:
+        return pool
+    signals = tuple(i for i in pool if i != NONE_INTENT)
+    copies = max(1, round(len(signals) * share / (1.0 - share)))
+    return signals + (NONE_INTENT,) * copies
+
+
 def avatar_motion(cfg, intent: str, character_id: int, n_frames: int, fps: float) -> Motion:
     """The motion of one avatar (same config + character id -> same motion). From a
     folder: its files of that intent in turn, starting at a seeded point of the clip."""

@@ -11,7 +11,7 @@ import numpy as np
 from rangebench.errors import file_error
 from rangebench.evaluate.metrics import match_frames, park_rows
 from rangebench.place.config import placement_edges
-from rangebench.place.motion_source import placement_intents
+from rangebench.place.motion_source import dealt_intents
 from rangebench.place.plan import IntentDealer, PlanState, plan_sequence, sequence_spans
 from rangebench.protocols import register
 from rangebench.protocols.base import Job, PlacePlan, Protocol, Scored, SequenceSpan, Tracked
@@ -25,7 +25,7 @@ def plan_placements(scene, cfg, spans: list[SequenceSpan], cutouts: list[dict]) 
     rng = np.random.default_rng([cfg.seed, 0x504C4143])  # "PLAC": a stream of its own
     edges = placement_edges(cfg.range_m)
     state = PlanState(np.zeros(len(edges) - 1, np.int64))
-    dealer = IntentDealer(rng, placement_intents(cfg))
+    dealer = IntentDealer(rng, dealt_intents(cfg))
     return [plan_sequence(scene, s, cfg.characters, cfg.cutouts, cutouts, dealer, state, rng, edges) for s in spans]
 
 
