@@ -145,6 +145,7 @@ class DataConfig:
     keypoints: str = "fk"  # 3-D keypoint definition when no source is given: fk | anny | mixed
     variety: bool = False  # the motion library's variety=True motions (walking, one-handed, dance steps...)
     definition_jitter: bool = False  # per-view hip/shoulder width and hip/face height changes
+    augment: bool = False  # domain augmentation (domain_augment): speed, turns, sway, arm amplitude / phase
     none_view_factor: int = 1  # views of each "none" motion = this x views_per_motion (a more varied class)
     max_drift_mps: float = 2.0
     fps: float = 30.0
@@ -315,49 +316,169 @@ def make_windows(split: str, seed: int, cfg: DataConfig | None = None, *, source
         source = KEYPOINT_SOURCES[cfg.keypoints]
         source = with_variety(source) if cfg.variety else source
     rng = np.random.default_rng([list(SPLIT_BASE).index(split), seed])
-    W, Hz = cfg.window, cfg.horizon
-    out: dict[str, list] = {k: [] for k in ("obs_xy", "obs_conf", "fut_xy", "fut_valid", "label", "motion_seed",
-                                            "level", "person_height_px", "slant_range_m")}
+    out: dict[str, list] = {k: [] for k in _WINDOW_KEYS}
     total = len(cfg.classes) * cfg.n_motions_per_class
     done = dropped = 0
     for k in range(cfg.n_motions_per_class):
         for ci, intent in enumerate(cfg.classes):
             ms = motion_seed(split, seed, k)
             kp = np.asarray(source(intent, ms, cfg.n_frames), float)
-            if kp.ndim != 3 or kp.shape[1:] != (17, 3) or kp.shape[0] < W + Hz:
-                raise ValueError(f"keypoint source gave {kp.shape} for {intent!r}, need (>= {W + Hz}, 17, 3)")
-            mirrored = kp[:, MIRROR] * np.array([-1.0, 1.0, 1.0])
             n_views = cfg.views_per_motion * (cfg.none_view_factor if intent == "none" else 1)
-            for _ in range(n_views):
-                start = int(rng.integers(0, kp.shape[0] - (W + Hz) + 1))
-                # half the views see the mirror-image performance (the other hand):
-                # the same intent, twice the variety for free
-                body = mirrored if cfg.mirror and rng.random() < 0.5 else kp
-                # another keypoint definition: constant per-joint offsets for the window
-                sd = np.where(np.arange(17) < 5, cfg.keypoint_offset_m[0], cfg.keypoint_offset_m[1])
-                body = body + rng.normal(0.0, 1.0, (17, 3)) * sd[:, None]
-                if cfg.definition_jitter:
-                    body = definition_jitter(rng, body)
-                cam, pose, drift, anchor, yaw_char, slant = sample_view(rng, cfg)
-                uv, vis = _project_view(body[start:start + W + Hz], cam, pose, drift, anchor, yaw_char, cfg.fps)
-                hpx = float(camera.person_height_px(cam, pose, anchor[None])[0])
-                lv = float(level if level is not None else rng.choice(cfg.levels, p=cfg.level_probs))
-                xy, conf, present = corrupt(rng, uv[:W], vis[:W], hpx, lv)
-                xy, conf = nz.fill_gaps(xy, conf, present)
-                if (conf >= nz.CONF_THRESHOLD).any(axis=1).mean() < cfg.min_present:
-                    dropped += 1
-                    continue
-                for key, val in (("obs_xy", xy), ("obs_conf", conf), ("fut_xy", uv[W:]), ("fut_valid", vis[W:]),
-                                 ("label", ci), ("motion_seed", ms), ("level", lv), ("person_height_px", hpx),
-                                 ("slant_range_m", slant)):
-                    out[key].append(val)
+            dropped += add_views(rng, kp, ci, ms, n_views, cfg, level, out)
             done += 1
             if on_progress:
                 on_progress(done, total)
     log.info("%s set seed %d: %d windows, %d dropped (too little data)", split, seed, len(out["label"]), dropped)
+    return window_set(out, cfg.classes)
+
+
+_WINDOW_KEYS = ("obs_xy", "obs_conf", "fut_xy", "fut_valid", "label", "motion_seed", "level", "person_height_px",
+                "slant_range_m")
+
+
+def window_set(out: dict[str, list], classes) -> WindowSet:
+    """The ``WindowSet`` of the per-window lists that ``add_views`` filled."""
     if not out["label"]:
         raise ValueError("no window kept: every view had too little data")
     f32 = {"obs_xy", "obs_conf", "fut_xy", "person_height_px", "slant_range_m", "level"}
     arrays = {k: np.asarray(v, dtype=np.float32 if k in f32 else None) for k, v in out.items()}
     arrays["fut_valid"] = arrays["fut_valid"].astype(bool)
-    return WindowSet(**arrays, classes=tuple(cfg.classes))
+    return WindowSet(**arrays, classes=tuple(classes))
+
+
+def add_views(rng: np.random.Generator, kp: np.ndarray, ci: int, ms: int, n_views: int, cfg: DataConfig,
+              level: float | None, out: dict[str, list]) -> int:
+    """Append ``n_views`` random drone views of one 3-D keypoint track ``kp`` (T, 17, 3)
+    (class index ``ci``, motion id ``ms``) to ``out``; returns how many were dropped for
+    too little data."""
+    W, Hz = cfg.window, cfg.horizon
+    if kp.ndim != 3 or kp.shape[1:] != (17, 3) or kp.shape[0] < W + Hz:
+        raise ValueError(f"keypoint source gave {kp.shape} for class {ci}, need (>= {W + Hz}, 17, 3)")
+    mirrored = kp[:, MIRROR] * np.array([-1.0, 1.0, 1.0])
+    dropped = 0
+    for _ in range(n_views):
+        start = int(rng.integers(0, kp.shape[0] - (W + Hz) + 1))
+        # half the views see the mirror-image performance (the other hand):
+        # the same intent, twice the variety for free
+        body = mirrored if cfg.mirror and rng.random() < 0.5 else kp
+        # another keypoint definition: constant per-joint offsets for the window
+        sd = np.where(np.arange(17) < 5, cfg.keypoint_offset_m[0], cfg.keypoint_offset_m[1])
+        body = body + rng.normal(0.0, 1.0, (17, 3)) * sd[:, None]
+        if cfg.definition_jitter:
+            body = definition_jitter(rng, body)
+        seg = body[start:start + W + Hz]
+        if cfg.augment:
+            seg = domain_augment(rng, body, start, W + Hz, cfg.fps)
+        cam, pose, drift, anchor, yaw_char, slant = sample_view(rng, cfg)
+        uv, vis = _project_view(seg, cam, pose, drift, anchor, yaw_char, cfg.fps)
+        hpx = float(camera.person_height_px(cam, pose, anchor[None])[0])
+        lv = float(level if level is not None else rng.choice(cfg.levels, p=cfg.level_probs))
+        xy, conf, present = corrupt(rng, uv[:W], vis[:W], hpx, lv)
+        xy, conf = nz.fill_gaps(xy, conf, present)
+        if (conf >= nz.CONF_THRESHOLD).any(axis=1).mean() < cfg.min_present:
+            dropped += 1
+            continue
+        for key, val in (("obs_xy", xy), ("obs_conf", conf), ("fut_xy", uv[W:]), ("fut_valid", vis[W:]),
+                         ("label", ci), ("motion_seed", ms), ("level", lv), ("person_height_px", hpx),
+                         ("slant_range_m", slant)):
+            out[key].append(val)
+    return dropped
+
+
+# ----------------------------------------------------------------- domain augmentation
+# What differs between the procedural library and real people (issue 23): playback speed
+# and timing jitter, turns, idle sway, arm-swing amplitude / phase and one-sided,
+# smaller gestures. Each is applied with probability AUG_P to a view's 3-D keypoints.
+AUG_P = 0.5
+_ARMS = ((5, 7, 9), (6, 8, 10))  # shoulder, elbow, wrist per side
+
+
+def domain_augment(rng: np.random.Generator, body: np.ndarray, start: int, n: int, fps: float) -> np.ndarray:
+    """``n`` frames (n, 17, 3) of ``body`` (T, 17, 3) from about ``start``, with a random
+    subset of: time warp (speed x0.75-1.35 with a slow +-8 % wobble), a turn (yaw rate up
+    to 70 deg/s, ramped in), idle sway (1-4 cm at 0.2-0.5 Hz, a lean growing with height),
+    arm amplitude x0.4-1.3 and a 0-6 frame phase lag per arm (one side only half the time)."""
+    seg = time_warp(rng, body, start, n, fps) if rng.random() < AUG_P else body[start:start + n]
+    if rng.random() < AUG_P:
+        seg = turn(rng, seg, fps)
+    if rng.random() < AUG_P:
+        seg = sway(rng, seg, fps)
+    if rng.random() < AUG_P:
+        seg = arm_amplitude(rng, seg)
+    return seg
+
+
+def _interp_frames(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Linear interpolation of (T, ...) at fractional frames ``t`` (clipped to the clip)."""
+    t = np.clip(t, 0.0, x.shape[0] - 1.0)
+    i = np.minimum(np.floor(t).astype(int), x.shape[0] - 2)
+    u = (t - i).reshape((-1,) + (1,) * (x.ndim - 1))
+    return x[i] * (1.0 - u) + x[i + 1] * u
+
+
+def time_warp(rng: np.random.Generator, body: np.ndarray, start: int, n: int, fps: float) -> np.ndarray:
+    """``n`` frames played at a random speed with a slow wobble (timing jitter), starting
+    near ``start`` and kept inside the clip."""
+    T = body.shape[0]
+    speed = rng.uniform(0.75, 1.35)
+    period = rng.uniform(1.0, 3.0) * fps
+    rate = speed * (1.0 + 0.08 * np.sin(2 * math.pi * np.arange(n) / period + rng.uniform(0, 2 * math.pi)))
+    t = np.concatenate([[0.0], np.cumsum(rate[:-1])])
+    if t[-1] > T - 1:
+        t *= (T - 1) / t[-1]
+    t0 = min(float(start), T - 1 - t[-1])
+    return _interp_frames(body, t + t0)
+
+
+def turn(rng: np.random.Generator, seg: np.ndarray, fps: float) -> np.ndarray:
+    """A change of direction: the body (and its path) yaws about its first hip centre at a
+    rate ramped in from a random frame."""
+    n = seg.shape[0]
+    rate = math.radians(rng.uniform(-70, 70)) / fps
+    t0 = rng.uniform(0, n)
+    ramp = np.log1p(np.exp((np.arange(n) - t0) / 5.0)) * 5.0  # softplus: 0 then linear
+    yaw = rate * ramp
+    c, s = np.cos(yaw), np.sin(yaw)
+    centre = seg[0, 11:13].mean(axis=0) * np.array([1.0, 1.0, 0.0])
+    rel = seg - centre
+    x = c[:, None] * rel[..., 0] - s[:, None] * rel[..., 1]
+    y = s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]
+    return np.stack([x, y, rel[..., 2]], axis=-1) + centre
+
+
+def sway(rng: np.random.Generator, seg: np.ndarray, fps: float) -> np.ndarray:
+    """Idle sway: a slow sideways / fore-aft drift of the whole body plus a lean that grows
+    with height above the hips."""
+    n = seg.shape[0]
+    t = np.arange(n) / fps
+    amp = rng.uniform(0.01, 0.04, 2)
+    f = rng.uniform(0.2, 0.5, 2)
+    ph = rng.uniform(0, 2 * math.pi, 2)
+    d = np.stack([amp[i] * np.sin(2 * math.pi * f[i] * t + ph[i]) for i in range(2)], axis=-1)  # (n, 2)
+    hip_z = seg[:, 11:13, 2].mean(axis=1, keepdims=True)
+    lean = np.clip(seg[..., 2] - hip_z, 0.0, None) * rng.uniform(0.0, 0.06)  # up to ~3.4 deg
+    out = seg.copy()
+    out[..., :2] += d[:, None, :] * (1.0 + lean[..., None] / np.maximum(amp.max(), 1e-3))
+    return out
+
+
+def arm_amplitude(rng: np.random.Generator, seg: np.ndarray) -> np.ndarray:
+    """Arm motion about its mean pose scaled by x0.4-1.3 and delayed by 0-6 frames, per
+    arm (half the time one arm only); bone lengths are kept."""
+    out = seg.copy()
+    sides = [int(rng.integers(2))] if rng.random() < 0.5 else [0, 1]
+    n = seg.shape[0]
+    for side in sides:
+        sh, el, wr = _ARMS[side]
+        k = rng.uniform(0.4, 1.3)
+        lag = int(rng.integers(0, 7))
+        idx = np.clip(np.arange(n) - lag, 0, n - 1)
+        for j, parent in ((el, sh), (wr, el)):
+            rel = seg[idx, j] - seg[idx, sh]
+            mean = rel.mean(axis=0)
+            new = mean + k * (rel - mean)
+            target = out[:, sh] + new
+            bone = np.linalg.norm(seg[:, j] - seg[:, parent], axis=-1, keepdims=True)
+            v = target - out[:, parent]
+            out[:, j] = out[:, parent] + v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-6) * bone
+    return out

@@ -13,6 +13,12 @@ Encoders (the paper's four dual-task families, sized for CPU):
 - ``transformer``: encoder-only, d_model 256, 4 layers, 8 heads, learned positions,
   mean-pooled.
 - ``mlp``: the flattened window through two hidden layers (no notion of time).
+- ``stgcn``: a two-stream skeleton-graph network in the style of ST-GCN / 2s-AGCN: a joint
+  stream (x, y, mask per COCO keypoint) and a bone stream (each keypoint minus its parent
+  on the COCO skeleton), each through three spatial-graph + temporal-convolution blocks
+  (normalised COCO adjacency plus a learned adjacency correction, as 2s-AGCN's adaptive
+  graph); the class and forecast heads read the streams' time-and-joint mean and their
+  last-frame joint mean.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ DEFAULT_HPARAMS: dict[str, dict] = {
     "lstm": {"hidden": 128, "layers": 2},
     "transformer": {"d_model": 256, "layers": 4, "heads": 8, "ff": 512, "dropout": 0.1},
     "mlp": {"hidden": 512, "dropout": 0.1},
+    "stgcn": {"channels": [16, 32, 48], "kernel": 5, "dropout": 0.1},
 }
 MODEL_NAMES: tuple[str, ...] = tuple(DEFAULT_HPARAMS)
 
@@ -92,7 +99,82 @@ class _Mlp(nn.Module):
         return self.net(x)
 
 
-_ENCODERS = {"cnn_lstm": _CnnLstm, "lstm": _Lstm, "transformer": _Transformer, "mlp": _Mlp}
+# COCO-17 skeleton: edges of the graph and each keypoint's parent for the bone stream
+COCO_EDGES = ((0, 1), (0, 2), (1, 3), (2, 4), (0, 5), (0, 6), (5, 6), (5, 7), (7, 9), (6, 8), (8, 10),
+              (5, 11), (6, 12), (11, 12), (11, 13), (13, 15), (12, 14), (14, 16))
+BONE_PARENT = (0, 0, 0, 1, 2, 11, 12, 5, 6, 7, 8, 12, 11, 11, 12, 13, 14)
+
+
+def coco_adjacency() -> torch.Tensor:
+    """Symmetrically normalised COCO adjacency with self loops, D^-1/2 (A + I) D^-1/2."""
+    a = torch.eye(N_JOINTS)
+    for i, j in COCO_EDGES:
+        a[i, j] = a[j, i] = 1.0
+    d = a.sum(1).rsqrt()
+    return d[:, None] * a * d[None, :]
+
+
+class _GraphBlock(nn.Module):
+    """Spatial graph convolution (fixed + learned adjacency) then a temporal convolution,
+    with a residual connection; x (N, C, T, V)."""
+
+    def __init__(self, c_in: int, c_out: int, kernel: int, stride: int, dropout: float):
+        super().__init__()
+        self.register_buffer("adj", coco_adjacency())
+        self.adj_delta = nn.Parameter(torch.zeros(N_JOINTS, N_JOINTS))
+        self.spatial = nn.Conv2d(c_in, c_out, 1)
+        self.bn1 = nn.BatchNorm2d(c_out)
+        self.temporal = nn.Conv2d(c_out, c_out, (kernel, 1), (stride, 1), (kernel // 2, 0))
+        self.bn2 = nn.BatchNorm2d(c_out)
+        self.drop = nn.Dropout(dropout)
+        self.res = (nn.Identity() if c_in == c_out and stride == 1 else
+                    nn.Sequential(nn.Conv2d(c_in, c_out, 1, (stride, 1)), nn.BatchNorm2d(c_out)))
+
+    def forward(self, x):
+        h = torch.einsum("nctv,vw->nctw", self.spatial(x), self.adj + self.adj_delta)
+        h = torch.relu(self.bn1(h))
+        h = self.drop(self.bn2(self.temporal(h)))
+        return torch.relu(h + self.res(x))
+
+
+class _GraphStream(nn.Module):
+    def __init__(self, c_in: int, channels, kernel: int, dropout: float):
+        super().__init__()
+        self.bn = nn.BatchNorm1d(c_in * N_JOINTS)
+        blocks, c = [], c_in
+        for i, co in enumerate(channels):
+            blocks.append(_GraphBlock(c, co, kernel, 1 if i == 0 else 2, dropout))
+            c = co
+        self.blocks = nn.Sequential(*blocks)
+        self.out_dim = 2 * c
+
+    def forward(self, x):  # x (N, T, V, C)
+        n, t, v, c = x.shape
+        x = self.bn(x.permute(0, 2, 3, 1).reshape(n, v * c, t)).reshape(n, v, c, t).permute(0, 2, 3, 1)
+        h = self.blocks(x)  # (N, C', T', V)
+        return torch.cat([h.mean(dim=(2, 3)), h[:, :, -1].mean(dim=2)], dim=-1)
+
+
+class _StGcn(nn.Module):
+    """Two streams (joints, bones) of graph blocks; features concatenated."""
+
+    def __init__(self, window: int, channels, kernel: int, dropout: float):
+        super().__init__()
+        self.joints = _GraphStream(3, channels, kernel, dropout)
+        self.bones = _GraphStream(3, channels, kernel, dropout)
+        self.register_buffer("parent", torch.tensor(BONE_PARENT))
+        self.out_dim = self.joints.out_dim + self.bones.out_dim
+
+    def forward(self, x):  # x (N, T, 17 * 3): 34 coordinates then 17 mask values
+        n, t = x.shape[:2]
+        xy = x[..., : 2 * N_JOINTS].reshape(n, t, N_JOINTS, 2)
+        m = x[..., 2 * N_JOINTS:].unsqueeze(-1)
+        pm = m[:, :, self.parent]
+        bone = (xy - xy[:, :, self.parent]) * m * pm
+        return torch.cat([self.joints(torch.cat([xy, m], -1)), self.bones(torch.cat([bone, m * pm], -1))], dim=-1)
+
+
+_ENCODERS = {"cnn_lstm": _CnnLstm, "lstm": _Lstm, "transformer": _Transformer, "mlp": _Mlp, "stgcn": _StGcn}
 
 
 class DualTaskModel(nn.Module):

@@ -48,8 +48,9 @@ def seed_everything(seed: int, threads: int = 2) -> None:
 
 def train_model(tensors: dict[str, np.ndarray], cfg: TrainConfig, *, n_classes: int = 10, window: int = 60,
                 horizon: int = 30, hparams: dict | None = None,
-                on_epoch: Callable[[int, dict], None] | None = None):
-    """Train one model on ``WindowSet.tensors()`` output. Returns (model, history list)."""
+                on_epoch: Callable[[int, dict], None] | None = None, init_state: dict | None = None):
+    """Train one model on ``WindowSet.tensors()`` output, from ``init_state`` (a state dict:
+    fine-tuning) or from scratch. Returns (model, history list)."""
     import torch
     from torch import nn
 
@@ -57,6 +58,8 @@ def train_model(tensors: dict[str, np.ndarray], cfg: TrainConfig, *, n_classes: 
 
     seed_everything(cfg.seed, cfg.threads)
     model = build_model(cfg.model, n_classes=n_classes, window=window, horizon=horizon, hparams=hparams)
+    if init_state is not None:
+        model.load_state_dict(init_state)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     # gentle decay: a few CPU epochs do not need more schedule than this
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(cfg.epochs, 1), eta_min=cfg.lr * 0.05)
@@ -348,16 +351,18 @@ def choose_abstain_rule(pred, label, pmax, c10, *, min_coverage: float = 0.7) ->
 NONE_BIAS_GRID = tuple(np.round(np.arange(0.0, 4.01, 0.1), 2))
 
 
-def choose_none_bias(probs, label, classes, *, min_recall: float = 0.9, max_signalling: float = 0.10) -> dict:
+def choose_none_bias(probs, label, classes, *, min_recall: float = 0.9, max_signalling: float = 0.10,
+                     grid=NONE_BIAS_GRID) -> dict:
     """The logit offset for ``none`` (a prior shift) chosen on validation windows: the
-    smallest in ``NONE_BIAS_GRID`` whose ``none`` recall reaches ``min_recall`` while at
-    most ``max_signalling`` of the signalling windows are called ``none``; when no offset
-    does both, the one with the best recall within ``max_signalling``."""
+    smallest in ``grid`` (ascending; default ``NONE_BIAS_GRID``) whose ``none`` recall reaches
+    ``min_recall`` while at most ``max_signalling`` of the signalling windows are called
+    ``none``; when no offset does both, the one with the best recall within
+    ``max_signalling`` (the smallest offset when none keeps within it)."""
     k = list(classes).index("none")
     logp = np.log(np.clip(np.asarray(probs, float), 1e-12, None))
     label = np.asarray(label)
     best = None
-    for b in NONE_BIAS_GRID:
+    for b in grid:
         z = logp.copy()
         z[:, k] += b
         pred = z.argmax(1)
@@ -366,6 +371,7 @@ def choose_none_bias(probs, label, classes, *, min_recall: float = 0.9, max_sign
                "val_signalling_called_none": r["signalling_called_none"],
                "val_accuracy": float((pred == label).mean())}
         if r["signalling_called_none"] > max_signalling + 1e-12:
+            best = best or {**row, "over_max_signalling": True}
             break  # the share only grows with the offset
         if best is None or r["none_recall"] > best["val_none_recall"] + 1e-12:
             best = row
