@@ -175,10 +175,17 @@ def cmd_loso(args) -> None:
     clf = with_rules(net, val, training)
     out["final"] = {"on_all_groups_seen_in_training": summarise_by_group(fold_rows(clf, clips)),
                     "abstain": clf.meta["abstain"], "logit_bias": clf.meta["logit_bias"]}
-    if args.out:
-        _save_final(args, clf, net, hparams, training, out)
+    report = _save_final(args, clf, net, hparams, training, out) if args.out else None
     out["seconds"] = time.perf_counter() - t0
     write_json_atomic(args.json, out)
+    if report is not None:  # the training record next to the checkpoint, as scripts/train_intent.py writes it
+        report["training"] = {k: v for k, v in training.items() if k != "history"}
+        report["history"] = training["history"]
+        report["real_motion"] = {k: out[k] for k in ("loso", "final") if k in out}
+        report["real_motion"]["note"] = ("loso: each group read by a model fine-tuned without it; final: the saved "
+                                         "model on clips it was trained on (not a test)")
+        report["seconds_total"] = out["seconds"]
+        write_json_atomic(args.out.with_suffix(".json"), report)
     log.info("wrote %s (%.0f s)", args.json, out["seconds"])
 
 
@@ -220,6 +227,7 @@ def _save_final(args, clf, net, hparams, training, out) -> None:
                     abstain=clf.meta["abstain"], logit_bias=clf.meta["logit_bias"])
     log.info("held-out procedural accuracy %.3f (clean), %s", held["accuracy"],
              {k: round(v["accuracy"], 3) for k, v in held["by_level"].items()})
+    return report
 
 
 def main() -> None:
@@ -242,7 +250,8 @@ def main() -> None:
     lo.add_argument("--real-views", type=float, default=1.5, help="drone views per second of real capture")
     lo.add_argument("--no-real", action="store_true", help="fine-tune on augmented procedural replay only")
     lo.add_argument("--final-only", action="store_true", help="skip the folds")
-    lo.add_argument("--keypoint-cache", default=None, help=argparse.SUPPRESS)
+    lo.add_argument("--keypoint-cache", default=None,
+                    help="read each clip's 3-D keypoints from DIR/<trial>.npz (array kp) instead of importing it")
     lo.add_argument("--out", type=Path, default=None, help="save the final model here")
     lo.add_argument("--json", type=Path, required=True)
     args = ap.parse_args()

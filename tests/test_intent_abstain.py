@@ -15,8 +15,8 @@ from rangebench.intent import load_classifier, sequence_intent
 # (intent, motion seed) -> what the shipped model does with the 90-frame clip seen from
 # 12 m altitude and 15 m ground range (191 px tall): windows answered of 4, votes
 CASES = {("enthusiastic", 1): (4, "enthusiastic", "enthusiastic"),  # every window answered, right
-         ("go away", 3): (0, None, "none"),  # every window under p_min: abstains (and was wrong)
-         ("go away", 5): (2, "go away", "go away")}  # two windows under the rule, two answered
+         ("go away", 4): (0, None, "none"),  # every window under p_min: abstains (and was wrong)
+         ("go away", 2): (2, "go away", "go away")}  # two windows under the rule, two answered
 
 
 def _track(intent: str, seed: int):
@@ -37,7 +37,7 @@ def test_shipped_checkpoint_carries_its_rule(shipped):
     # chosen on validation windows: c10 did not help there, so the rule is top probability only
     assert rule["p_min"] == pytest.approx(0.65) and rule["c10_min"] == pytest.approx(0.0)
     assert shipped.describe()["abstain"] == rule
-    assert shipped.meta["logit_bias"] == {"none": pytest.approx(0.2)}
+    assert shipped.meta["logit_bias"] == {"none": pytest.approx(0.5)}
 
 
 @pytest.mark.parametrize("case", list(CASES))

@@ -21,7 +21,7 @@ def test_shipped_checkpoint_loads_with_metadata_and_beats_a_floor():
     # eleven classes with 'none', an abstain rule chosen on validation data, said where it comes from
     assert clf.classes[-1] == "none" and 0.0 <= clf.meta["abstain"]["p_min"] <= 1.0
     assert "validation" in clf.meta["abstain"]["chosen_on"]
-    assert clf.describe()["includes_none"] and "no real motion" in clf.describe()["trained_on"]
+    assert clf.describe()["includes_none"] and "real CMU motion capture" in clf.describe()["trained_on"]
     assert clf.meta["normalization"]["version"] == 1
     assert clf.meta["training"]["seed"] == 0 and clf.meta["versions"]["rangebench"]
     # fixed-seed held-out set (test-split motions, never seen in training), clean views
