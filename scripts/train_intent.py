@@ -20,7 +20,10 @@ the abstain rule ((top probability, c10) thresholds) are chosen on validation wi
 (train-split motions of another seed; clean for the offset, detector-level corruption for
 the rule).
 Held-out report: test-split motions of seed 1 at four corruption levels; written next to
-the checkpoint as ``<name>.json``. No real motion is used for training.
+the checkpoint as ``<name>.json``. No real motion is used for training. The shipped checkpoint
+is this recipe's model fine-tuned with real motion capture afterwards (write this one elsewhere
+with ``--out``, then ``scripts/train_intent_real.py loso --init it --out
+rangebench/data/intent/cnn_lstm.pt --json loso.json``; docs/intent.md).
 """
 
 from __future__ import annotations

@@ -138,6 +138,8 @@ def cmd_loso(args) -> None:
     from rangebench.runio import write_json_atomic
 
     t0 = time.perf_counter()
+    if args.out and Path(args.json).resolve() == args.out.with_suffix(".json").resolve():
+        raise SystemExit(f"--json {args.json}: that is where the training record of --out goes; name another file")
     model, hparams, init = load_init(args.init)
     keypoints = _keypoint_source(args.keypoint_cache)
     clips = load_real_clips(REAL_FOLDERS, keypoints) if keypoints else load_real_clips(REAL_FOLDERS)
