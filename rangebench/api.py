@@ -122,10 +122,11 @@ def place_run(config: "PlaceConfig", out: str | Path | None = None, *,
     """Place characters on ``config.scene``'s footage by its protocol into the run folder
     ``out`` (None: ``runs/<scene>_seed<S>[_WxH]``), like ``rangebench place``. A finished
     folder of the same config is returned as it is; an interrupted one resumes."""
+    from rangebench import protocols
     from rangebench.place.run import run_place
 
     with _call(reporter):
-        summary = run_place(config, out, show_progress=reporter is not None)
+        summary = run_place(config, out, show_progress=reporter is not None, protocol=protocols.for_scene)
     return PlaceResult(path=Path(summary["run"]), protocol=summary.get("protocol", ""),
                        n_sequences=int(summary["n_sequences"]), n_frames=int(summary["n_frames"]),
                        n_annotations=int(summary["n_annotations"]), summary=summary)
@@ -137,10 +138,11 @@ def eval_run(options: "EvalOptions", *, reporter: progress.Reporter | None = Non
     ``rangebench eval``."""
     from dataclasses import replace
 
+    from rangebench import protocols
     from rangebench.evaluate.pipeline import run_eval
 
     with _call(reporter):
-        doc = run_eval(replace(options, progress=reporter is not None))
+        doc = run_eval(replace(options, progress=reporter is not None), protocols.get)
     return EvalReport.from_doc(Path(options.run), doc)
 
 

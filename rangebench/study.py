@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rangebench import progress, runio
+from rangebench import progress, protocols, runio
 from rangebench import runfolder as rf
 from rangebench.binning import parse_bins
 from rangebench.errors import RangebenchError, field_error
@@ -96,10 +96,10 @@ def run_study(opts: StudyOptions) -> dict:
 def _run_step(opts: StudyOptions, run_dir: Path, k: int, window) -> list[dict]:
     """Place one sequence (seed + k, aimed at ``window``) and evaluate it; its rows."""
     cfg = replace(opts.place, seed=opts.place.seed + k, sequences=1, range_m=window)
-    run_place(cfg, run_dir, show_progress=opts.progress)
+    run_place(cfg, run_dir, show_progress=opts.progress, protocol=protocols.for_scene)
     run_eval(EvalOptions(run=run_dir, bins=opts.bins, detector=opts.detector, tiles=opts.tiles, tiling=opts.tiling,
                          stride=opts.stride, rerun=False, intent=False, seed=opts.place.seed, n_boot=opts.n_boot,
-                         progress=opts.progress))
+                         progress=opts.progress), protocols.get)
     return rf.read_metrics_rows(run_dir)
 
 

@@ -32,6 +32,7 @@ def main() -> None:
     ap.add_argument("--preset", default="veryfast", help="x264 preset of the composite")
     args = ap.parse_args()
 
+    from rangebench import protocols
     from rangebench.commands._common import parse_size
     from rangebench.place import PlaceConfig
     from rangebench.place.run import run_place
@@ -46,7 +47,7 @@ def main() -> None:
                       preset=args.preset)
     with tempfile.TemporaryDirectory() as tmp:
         t1 = time.perf_counter()
-        res = run_place(cfg, os.path.join(tmp, "bench"), show_progress=True, scene=scene)
+        res = run_place(cfg, os.path.join(tmp, "bench"), show_progress=True, scene=scene, protocol=protocols.for_scene)
         total_s = time.perf_counter() - t1
     t = res["timings"]
     out = {"size": [w, h], "frames": args.frames, "characters": args.characters, "cutouts_placed": res["counts"]["cutout"],

@@ -14,6 +14,8 @@ import json
 import shutil
 from pathlib import Path
 
+from rangebench import protocols
+
 GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
 PROTOCOLS = ("park", "resort")
 # keys of metrics.json that say how long, where or with what versions, not what was measured
@@ -90,7 +92,7 @@ def place(root: Path, protocol: str) -> Path:
         cfg = PlaceConfig(scene=str(root / "goldenresort.yaml"), seed=0, characters=1, cutouts=0, body="mannequin",
                           size=(640, 360), resort_intents=1, resort_seconds=2.0)
     run = root / protocol
-    run_place(cfg, run, show_progress=False)
+    run_place(cfg, run, show_progress=False, protocol=protocols.for_scene)
     return run
 
 
@@ -109,7 +111,7 @@ def evaluate(run: Path, detections: Path | None) -> dict:
     from rangebench.evaluate.pipeline import EvalOptions, run_eval
 
     run_eval(EvalOptions(run=run, bins="10m", detector=detector(), rerun=False, progress=False, n_boot=200,
-                         reuse_detections=False, detections_file=detections))
+                         reuse_detections=False, detections_file=detections), protocols.get)
     return json.loads((run / "metrics.json").read_text())
 
 

@@ -17,6 +17,7 @@ from typing import Callable
 
 import pytest
 
+from rangebench import protocols
 from tests.conftest import run_cli
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -531,7 +532,7 @@ def test_resumed_adaptive_eval_describes_every_frame_in_its_tiling_summary(tmp_p
     opts = lambda run: pipeline.EvalOptions(run=run, bins=BINS, tiles=TileConfig(full_frame=False),  # noqa: E731
                                             detector=DetectorConfig(backend="torch"), tiling=AdaptiveConfig(),
                                             rerun=False, progress=False, intent=False)
-    want = pipeline.run_eval(opts(tmp_path / "ref"))["tiling"]
+    want = pipeline.run_eval(opts(tmp_path / "ref"), protocols.get)["tiling"]
     real_save = shard.save_detections
 
     def save_then_die(path, dets):
@@ -540,10 +541,10 @@ def test_resumed_adaptive_eval_describes_every_frame_in_its_tiling_summary(tmp_p
 
     monkeypatch.setattr(shard, "save_detections", save_then_die)
     with pytest.raises(KeyboardInterrupt):
-        pipeline.run_eval(opts(tmp_path / "run"))
+        pipeline.run_eval(opts(tmp_path / "run"), protocols.get)
     monkeypatch.setattr(shard, "save_detections", real_save)
     shard._tilers.clear()  # a new process: no layouts of the killed one
-    pipeline.run_eval(opts(tmp_path / "run"))
+    pipeline.run_eval(opts(tmp_path / "run"), protocols.get)
     got = json.loads((tmp_path / "run" / "metrics.json").read_text())["tiling"]
     assert want["mode"] == "adaptive" and want["frames_adaptive"] == 6 and want["first_layout"]["frame"] == 0
     assert got == json.loads(json.dumps(want))

@@ -12,6 +12,8 @@ from conftest import run_cli
 sys.path.insert(0, str(Path(__file__).parent))
 from evalscene import build_run  # noqa: E402
 
+from rangebench import protocols
+
 BINS = "0,5,10,20,30,inf"
 
 
@@ -145,7 +147,7 @@ def test_rebin_from_cache_gives_the_same_numbers(evaluated):
     from rangebench.detect import TileConfig
     from rangebench.evaluate.pipeline import EvalOptions, run_eval
 
-    again = run_eval(EvalOptions(run=run, bins=BINS, tiles=TileConfig(full_frame=False), rerun=False, progress=False))
+    again = run_eval(EvalOptions(run=run, bins=BINS, tiles=TileConfig(full_frame=False), rerun=False, progress=False), protocols.get)
     assert again["detections_cached"]
     from rangebench.runio import to_json
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from rangebench import protocols
 from tests.conftest import run_cli
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -45,7 +46,7 @@ def reference(tmp_path_factory):
     root = tmp_path_factory.mktemp("evalrel")
     build_run(root / "clean", n_frames=N)
     shutil.copytree(root / "clean", root / "ref")
-    run_eval(_opts(root / "ref"))
+    run_eval(_opts(root / "ref"), protocols.get)
     return root
 
 
@@ -72,7 +73,7 @@ def test_killed_after_a_unit_resumes_with_the_same_bytes(reference, tmp_path, mo
 
     monkeypatch.setattr(shard, "save_detections", save_then_die)
     with pytest.raises(KeyboardInterrupt):
-        pipeline.run_eval(_opts(run))
+        pipeline.run_eval(_opts(run), protocols.get)
     assert not (run / "metrics.json").exists() and not (run / "eval_manifest.json").exists()
     assert len(list((run / ".sweep").rglob("frames_*.npz"))) == 1
     saves.clear()
@@ -87,7 +88,7 @@ def test_killed_after_a_unit_resumes_with_the_same_bytes(reference, tmp_path, mo
         yield from real_sweep(detector, path, tiles, frames=frames, progress=progress, layouts=layouts)
 
     monkeypatch.setattr(detect, "sweep_video", counting)
-    pipeline.run_eval(_opts(run))
+    pipeline.run_eval(_opts(run), protocols.get)
     assert swept == [2, 3, 4, 5]  # frames 0-1 (the first unit) came from its file
     ref = reference / "ref"
     assert (run / "detections.json").read_bytes() == (ref / "detections.json").read_bytes()
@@ -109,7 +110,7 @@ def test_failure_after_the_sweep_leaves_previous_outputs_intact(reference, tmp_p
 
     monkeypatch.setattr(figures, "park_figure", broken_figure)
     with pytest.raises(OSError):
-        pipeline.run_eval(_opts(run, bins="0,10,inf", reuse_detections=False))
+        pipeline.run_eval(_opts(run, bins="0,10,inf", reuse_detections=False), protocols.get)
     after = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
     assert after == before  # no new metrics.csv beside the old metrics.json, manifest unchanged
     assert json.loads((run / "eval_manifest.json").read_text())["complete"] is True

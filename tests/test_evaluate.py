@@ -9,7 +9,9 @@ from rangebench.binning import assign_bins, bin_label, bootstrap_means, first_cr
 from rangebench.errors import RangebenchError
 from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import iou_matrix, match_frame, oks, visible_keypoints
-from rangebench.evaluate.metrics import GroundTruthSet, bin_table, match_frames, park_rows, resort_rows
+from rangebench.evaluate.metrics import GroundTruthSet, bin_table, match_frames
+from rangebench.protocols.park import park_rows
+from rangebench.protocols.resort import resort_rows
 from rangebench.types import PoseDetections
 
 # ----------------------------------------------------------------------------- IoU + matching

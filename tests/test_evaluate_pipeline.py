@@ -12,6 +12,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from evalscene import build_run  # noqa: E402
 
+from rangebench import protocols
 from rangebench.detect import DetectorConfig, TileConfig
 from rangebench.evaluate.pipeline import EvalOptions, detections_to_coco, detector_key, run_eval, store_detections
 from rangebench.runfolder import load_run
@@ -50,7 +51,7 @@ def test_resort_central_track_and_geometry_distance(resort_run):
             continue
         dets[f] = PoseDetections.concat([_det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]), distractor])
     _store(run, dets)
-    res = run_eval(EvalOptions(run=run, bins="0,5,10,20", tiles=TILES, rerun=False, progress=False, n_boot=200))
+    res = run_eval(EvalOptions(run=run, bins="0,5,10,20", tiles=TILES, rerun=False, progress=False, n_boot=200), protocols.get)
     assert res["detections_cached"] and res["protocol"] == "resort" and res["tracker"] == "central-greedy"
     metrics = json.loads((run / "metrics.json").read_text())
     rows = sorted(metrics["rows"], key=lambda r: r["sequence"])
@@ -123,7 +124,7 @@ def test_intent_columns_filled_by_a_real_classifier(tmp_path):
     torch.manual_seed(0)
     ckpt = save_checkpoint(tmp_path / "mlp.pt", build_model("mlp"), classes=INTENTS, hparams={})
     res = run_eval(EvalOptions(run=run, bins="0,10", tiles=TILES, rerun=False, progress=False, n_boot=100,
-                               intent_model=str(ckpt)))
+                               intent_model=str(ckpt)), protocols.get)
     assert res["intent"] == "ok"
     row = json.loads((run / "metrics.json").read_text())["rows"][0]
     assert row["intent"] == "go away" and row["intent_pred"] in INTENTS
@@ -146,7 +147,7 @@ def test_park_stride_evaluates_every_kth_frame_and_says_so(tmp_path):
     dets = {f: _det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]) for f in (0, 2, 4)}
     _store(run, dets, stride=2)
     res = run_eval(EvalOptions(run=run, bins="0,10,20,30", tiles=TILES, stride=2, rerun=False, progress=False,
-                               n_boot=100))
+                               n_boot=100), protocols.get)
     assert res["detections_cached"] and res["stride"] == 2 and res["n_frames_evaluated"] == 3
     assert res["stride_note"] == "every 2nd frame evaluated"
     near = next(e for e in res["bins"] if e["bin"] == "0-10" and e["series"] == "avatar")
@@ -171,7 +172,7 @@ def test_broken_run_folders_name_the_file(tmp_path, edit, message):
     build_run(run, n_frames=2, far_xy=None, move_m=0.0)
     edit(run)
     with pytest.raises(RangebenchError, match=message.replace(".", r"\.").replace("[", r"\[")):
-        run_eval(EvalOptions(run=run, tiles=TILES, rerun=False, progress=False))
+        run_eval(EvalOptions(run=run, tiles=TILES, rerun=False, progress=False), protocols.get)
 
 
 def test_stride_note():
@@ -187,6 +188,6 @@ def test_bad_options():
     with pytest.raises(RangebenchError, match="stride: expected"):
         EvalOptions(run=Path("x"), stride=0)
     with pytest.raises(RangebenchError, match="run folder not found"):
-        run_eval(EvalOptions(run=Path("/nonexistent/run"), rerun=False, progress=False))
+        run_eval(EvalOptions(run=Path("/nonexistent/run"), rerun=False, progress=False), protocols.get)
     with pytest.raises(RangebenchError, match="bins: "):
-        run_eval(EvalOptions(run=Path("/nonexistent/run"), bins="ten", rerun=False, progress=False))
+        run_eval(EvalOptions(run=Path("/nonexistent/run"), bins="ten", rerun=False, progress=False), protocols.get)

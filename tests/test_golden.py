@@ -20,6 +20,7 @@ import json
 
 import pytest
 
+from rangebench import protocols
 from tests import golden_runs as G
 from tests.golden_compare import compare, compare_detections, report
 
@@ -112,4 +113,4 @@ def test_detections_file_errors_are_one_line(placed, tmp_path):
     bad = tmp_path / "detections.json"
     bad.write_text(json.dumps(rows[:3] + [dict(rows[0], image_id=999)]))
     with pytest.raises(RangebenchError, match="holds detections of frame 999, but the run has 60 frames"):
-        run_eval(EvalOptions(run=placed("park"), detections_file=bad, rerun=False, progress=False, n_boot=10))
+        run_eval(EvalOptions(run=placed("park"), detections_file=bad, rerun=False, progress=False, n_boot=10), protocols.get)

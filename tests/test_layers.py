@@ -1,6 +1,7 @@
 """The import layering of the package (README "Architecture"): walks every import of every
 module under ``rangebench/`` with ``ast`` (function-level imports included) and fails on
-an import of a later layer, on a cycle between packages, and on a cycle between modules."""
+an import of a later layer, on a cycle between packages, and on a cycle between modules.
+The protocol registry's ``importlib`` loads count as imports of the plugins it names."""
 
 from __future__ import annotations
 
@@ -15,10 +16,14 @@ PKG = Path(__file__).resolve().parent.parent / "rangebench"
 # detect and viz sit below the stages that feed them: scenes segment ground with a
 # segmentation model and bodies extract cutouts with the pose model (detect), and
 # place, evaluate and replay write their Rerun recordings and figures through viz.
-# The protocol contract and registry (``rangebench/protocols/__init__.py`` and ``base.py``)
-# are at the bottom, so place and eval can ask for a protocol; the plugins the registry
-# loads by name with importlib (its built-in table and the ``rangebench.protocols`` entry
-# points, ``PLUGINS`` below) are near the top, since they use the stages.
+# The protocol contract and its names (``rangebench/protocols/base.py``, ``catalog.py``)
+# are at the bottom, so every stage can use the types and a scene can check its
+# ``protocol:`` key. The plugins (the modules the registry loads by name with importlib:
+# its built-in table and the ``rangebench.protocols`` entry points, ``PLUGINS`` below)
+# use the stages, so they sit above them, and so does the registry
+# (``rangebench/protocols/__init__.py``), whose loads are edges to every plugin
+# (``registration_edges``). The stages never import the registry: their caller hands
+# place and eval the protocol or its lookup.
 # The Python API (``api``) sits on top of the stages, and the package root above it: it
 # only re-exports the API's names, lazily (``import rangebench`` imports nothing).
 LAYERS = [
@@ -54,20 +59,21 @@ def registered_plugins() -> dict[str, str]:
     built-in table, the entry points pyproject declares and those installed."""
     import tomllib
 
-    from rangebench import protocols
+    from rangebench.protocols import catalog
 
     declared = tomllib.loads((PKG.parent / "pyproject.toml").read_text())["project"]["entry-points"]
-    return {**protocols.BUILTIN, **declared.get(protocols.ENTRY_POINT_GROUP, {}), **protocols._entry_points()}
+    return {**catalog.BUILTIN, **declared.get(catalog.ENTRY_POINT_GROUP, {}), **catalog.entry_points()}
 
 
 PLUGINS = {target.split(":")[0] for target in registered_plugins().values()}
+REGISTRY = "rangebench.protocols"  # the module whose importlib loads are edges to every plugin
 
 
 def unit_of(module: str) -> str:
     """``rangebench.place.run`` -> ``place``; ``rangebench.camera`` -> ``camera``; ``rangebench`` -> ``__init__``;
-    a module the protocol registry loads by name (``PLUGINS``) -> ``protocols``; the rest of
-    ``rangebench.protocols`` (registry, contract) -> ``protocol interface``."""
-    if module in PLUGINS:
+    the protocol registry (``REGISTRY``) and the modules it loads by name (``PLUGINS``) ->
+    ``protocols``; the rest of ``rangebench.protocols`` (contract, names) -> ``protocol interface``."""
+    if module in PLUGINS or module == REGISTRY:
         return "protocols"
     if module == "rangebench.protocols" or module.startswith("rangebench.protocols."):
         return "protocol interface"
@@ -112,7 +118,14 @@ def _graph():
                 target = target.rsplit(".", 1)[0]
             if target != mod:
                 edges[mod].setdefault(target, line)
+    for plugin in registration_edges():
+        edges[REGISTRY].setdefault(plugin, 0)  # line 0: a load by name, not an import statement
     return edges
+
+
+def registration_edges() -> list[str]:
+    """The rangebench plugin modules the registry imports by name (its ``importlib`` loads)."""
+    return sorted(m for m in PLUGINS if m.startswith("rangebench."))
 
 
 GRAPH = _graph()
@@ -163,14 +176,18 @@ def _cycles(nodes, edges_of) -> list[list[str]]:
     return out
 
 
-def test_no_cycle_between_packages():
-    units = {unit_of(m) for m in GRAPH}
+def _package_cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    units = {unit_of(m) for m in graph} | {unit_of(t) for ts in graph.values() for t in ts}
     succ = {u: set() for u in units}
-    for mod, targets in GRAPH.items():
+    for mod, targets in graph.items():
         for t in targets:
             if t != "rangebench" and unit_of(t) != unit_of(mod):
                 succ[unit_of(mod)].add(unit_of(t))
-    assert _cycles(sorted(units), lambda u: sorted(succ[u])) == []
+    return _cycles(sorted(units), lambda u: sorted(succ[u]))
+
+
+def test_no_cycle_between_packages():
+    assert _package_cycles(GRAPH) == []
 
 
 def test_no_cycle_between_modules():
@@ -186,17 +203,21 @@ def _is_parent_package(target: str, module: str) -> bool:
     return module.startswith(target + ".")
 
 
-@pytest.mark.parametrize("case", ["upward", "cycle"])
+@pytest.mark.parametrize("case", ["upward", "cycle", "registry"])
 def test_the_checks_can_fail(case):
-    """The walkers see a planted upward import and a planted cycle."""
+    """The walkers see a planted upward import, a planted cycle, and the loop a stage
+    importing the registry would close through the registry's loads of the plugins."""
     if case == "upward":
         assert LAYER_OF["evaluate"] > LAYER_OF["place"]
         src = "def f():\n    from rangebench.evaluate.metrics import bin_table\n"
         tree = [(m, ln) for m, ln in _imports_from_source(src, "rangebench.place")]
         assert ("rangebench.evaluate.metrics", 2) in tree
-    else:
+    elif case == "cycle":
         g = {"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}
         assert _cycles(sorted(g), lambda v: g[v]) == [["a", "b", "c"]]
+    else:
+        planted = {**GRAPH, "rangebench.evaluate.pipeline": {**GRAPH["rangebench.evaluate.pipeline"], REGISTRY: 1}}
+        assert any({"evaluate", "protocols"} <= set(c) for c in _package_cycles(planted))
 
 
 def _imports_from_source(src: str, package: str):
@@ -209,22 +230,27 @@ def _imports_from_source(src: str, package: str):
 
 def test_registrations_name_plugin_modules_that_exist():
     """The importlib targets the registry loads are real modules of the plugin layer;
-    pyproject's entry points and the built-in fallback table agree; the interface
-    imports no plugin (it loads them by name only)."""
+    pyproject's entry points and the built-in fallback table agree; the graph holds the
+    registry's loads; the interface (contract, names) imports no plugin and no registry,
+    and no stage imports the registry."""
     import tomllib
 
-    from rangebench import protocols
+    from rangebench.protocols import catalog
 
     declared = tomllib.loads((PKG.parent / "pyproject.toml").read_text())["project"]["entry-points"]
-    assert declared[protocols.ENTRY_POINT_GROUP] == protocols.BUILTIN
+    assert declared[catalog.ENTRY_POINT_GROUP] == catalog.BUILTIN
+    assert registration_edges() == ["rangebench.protocols.park", "rangebench.protocols.resort"]
+    assert set(registration_edges()) <= set(GRAPH[REGISTRY]) and unit_of(REGISTRY) == "protocols"
     for name, target in registered_plugins().items():
         module, _, attr = target.partition(":")
         assert _exists(module) or not module.startswith("rangebench."), f"{name}: {module} not found"
         if module.startswith("rangebench."):
             assert module in GRAPH and attr in module_source(module), f"{name}: {target}"
     interface = [m for m in GRAPH if unit_of(m) == "protocol interface"]
-    assert "rangebench.protocols" in interface and "rangebench.protocols.base" in interface
-    assert not [(m, t) for m in interface for t in GRAPH[m] if t in PLUGINS]
+    assert {"rangebench.protocols.base", "rangebench.protocols.catalog"} <= set(interface)
+    assert not [(m, t) for m in interface for t in GRAPH[m] if t in PLUGINS or t == REGISTRY]
+    stages = {u for units in LAYERS[: LAYER_OF["protocols"]] for u in units}
+    assert not [m for m in GRAPH if unit_of(m) in stages and REGISTRY in GRAPH[m]]
 
 
 def module_source(module: str) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rangebench import protocols
 from tests.conftest import run_cli
 from tests.golden_runs import GOLDEN_RESORT
 
@@ -70,7 +71,7 @@ def tiny_run(env):
     def debug(frame, src, out, pairs, drawn):
         seen.append((frame, src.copy(), out.copy(), [p.character_id for p, _ in pairs], drawn))
 
-    res = run_place(_cfg(env), env / "run_a", show_progress=False, debug=debug)
+    res = run_place(_cfg(env), env / "run_a", show_progress=False, debug=debug, protocol=protocols.for_scene)
     return {"res": res, "folder": env / "run_a", "frames": seen}
 
 
@@ -161,9 +162,9 @@ def test_pycocotools_loads_ground_truth(tiny_run):
 def test_same_seed_same_ground_truth_bytes(env, tiny_run):
     from rangebench.place.run import run_place
 
-    run_place(_cfg(env), env / "run_b", show_progress=False)
+    run_place(_cfg(env), env / "run_b", show_progress=False, protocol=protocols.for_scene)
     assert (env / "run_b" / "ground_truth.json").read_bytes() == (tiny_run["folder"] / "ground_truth.json").read_bytes()
-    other = run_place(_cfg(env, seed=2), env / "run_c", show_progress=False)
+    other = run_place(_cfg(env, seed=2), env / "run_c", show_progress=False, protocol=protocols.for_scene)
     assert (env / "run_c" / "ground_truth.json").read_bytes() != (tiny_run["folder"] / "ground_truth.json").read_bytes()
     assert other["counts"]["avatar"] == 3
 
@@ -180,15 +181,15 @@ def test_resume_after_kill_gives_same_output(env):
 
     cfg = _cfg(env, sequences=2, characters=2, seed=5)
     full = env / "full"
-    run_place(cfg, full, show_progress=False)
+    run_place(cfg, full, show_progress=False, protocol=protocols.for_scene)
     part = env / "resumed"
     with pytest.raises(Killed):
-        run_place(cfg, part, show_progress=False, on_sequence_done=kill)
+        run_place(cfg, part, show_progress=False, on_sequence_done=kill, protocol=protocols.for_scene)
     assert (part / ".segments" / "seq_0000.json").exists() and not (part / ".segments" / "seq_0001.json").exists()
     assert not (part / "composite.mp4").exists() and not (part / "ground_truth.json").exists()
     assert not list(part.rglob("*.partial"))
     done = []
-    run_place(cfg, part, show_progress=False, on_sequence_done=done.append)
+    run_place(cfg, part, show_progress=False, on_sequence_done=done.append, protocol=protocols.for_scene)
     assert done == [1]  # resumed at the next unfinished sequence
     assert (part / "ground_truth.json").read_bytes() == (full / "ground_truth.json").read_bytes()
     a = [f for _, f in iter_frames(full / "composite.mp4")]
@@ -199,7 +200,7 @@ def test_resume_after_kill_gives_same_output(env):
     from rangebench.errors import RangebenchError
 
     with pytest.raises(RangebenchError, match="other options"):
-        run_place(_cfg(env, sequences=2, characters=3, seed=5), part, show_progress=False)
+        run_place(_cfg(env, sequences=2, characters=3, seed=5), part, show_progress=False, protocol=protocols.for_scene)
 
 
 def test_canopy_occlusion_lowers_visible_box(env):
@@ -267,9 +268,9 @@ def test_bad_options_and_no_allowed_ground(env):
     scene = open_scene(str(env / "tinypark.yaml"), size=SIZE, frames=6, progress=False)
     scene.allowed_ids = np.array([], np.int64)  # a scene whose allowed classes do not occur
     with pytest.raises(RangebenchError, match="no placement-allowed ground"):
-        run_place(_cfg(env), env / "none", show_progress=False, scene=scene)
+        run_place(_cfg(env), env / "none", show_progress=False, scene=scene, protocol=protocols.for_scene)
     with pytest.raises(RangebenchError, match="sequences: the clip holds 1 sequences"):
-        run_place(_cfg(env, sequences=3), env / "none", show_progress=False, scene=scene)
+        run_place(_cfg(env, sequences=3), env / "none", show_progress=False, scene=scene, protocol=protocols.for_scene)
     assert not (env / "none").exists()
 
 
@@ -293,7 +294,7 @@ def test_resort_one_subject_per_clip_sweeps_distance(env):
 
     (env / "tinyresort.yaml").write_text(TINY_RESORT)
     res = run_place(_cfg(env, scene=str(env / "tinyresort.yaml"), resort_intents=2, resort_seconds=0.4, size=(320, 180)),
-                    env / "resort", show_progress=False)
+                    env / "resort", show_progress=False, protocol=protocols.for_scene)
     f = env / "resort"
     m = json.loads((f / "manifest.json").read_text())
     assert m["protocol"] == "resort" and [c["frame_offset"] for c in m["clips"]] == [0, 12]
@@ -330,7 +331,7 @@ def test_cutout_in_a_run_stands_on_its_anchor(env):
     folder = save_cutout(env / "cutouts" / "drawn", frames, np.array(kps),
                          {"intent": "go away", "height_m": 1.7, "fps": 30, "source": "drawn by the test"})
     cut = [{"name": "drawn", "path": str(folder), "intent": "go away", "height_m": 1.7}]
-    run_place(_cfg(env, characters=2, cutouts=1, seed=CUTOUT_SEED), env / "withcut", show_progress=False, cutouts=cut)
+    run_place(_cfg(env, characters=2, cutouts=1, seed=CUTOUT_SEED), env / "withcut", show_progress=False, cutouts=cut, protocol=protocols.for_scene)
     anns = [a for a in _gt(env / "withcut")["annotations"] if a["source"] == "cutout"]
     assert len(anns) == 6 and all(a["intent"] == "go away" for a in anns)
     for a in anns:
@@ -362,7 +363,7 @@ def test_default_run_places_real_static_cutouts(env):
     view elevations."""
     from rangebench.place.run import run_place
 
-    run_place(_cfg(env, characters=3, cutouts=2, seed=CUTOUT_SEED), env / "real", show_progress=False)
+    run_place(_cfg(env, characters=3, cutouts=2, seed=CUTOUT_SEED), env / "real", show_progress=False, protocol=protocols.for_scene)
     gt = _gt(env / "real")["annotations"]
     cut = [a for a in gt if a["source"] == "cutout"]
     assert cut and all(a["series"] == "real cutout" and a["static"] and a["intent"] is None for a in cut)
@@ -393,7 +394,7 @@ def test_motion_folder_drives_avatars_and_ground_truth(env, tiny_run):
     folder.mkdir()
     src = Path(__file__).resolve().parent.parent / "avatars" / "motions" / "cmu-salsa" / "61_05.bvh.gz"
     shutil.copy(src, folder / "dancing_salsa.bvh.gz")
-    run_place(_cfg(env, motions=str(folder)), env / "run_mocap", show_progress=False)
+    run_place(_cfg(env, motions=str(folder)), env / "run_mocap", show_progress=False, protocol=protocols.for_scene)
     pl = json.loads((env / "run_mocap" / "placements.json").read_text())["placements"]
     assert [p["intent"] for p in pl] == ["dancing"] * 3
     gt, base = _gt(env / "run_mocap"), _gt(tiny_run["folder"])
@@ -425,7 +426,7 @@ def test_resort_motion_folder_picks_the_clips_intents_and_drives_the_subject(env
     kw = dict(scene=str(env / "tinyresort.yaml"), resort_intents=1, resort_seconds=0.4, size=(320, 180))
     kp = {}
     for folder in (salsa, proc):
-        run_place(_cfg(env, motions=str(folder), **kw), env / f"run_{folder.name}", show_progress=False)
+        run_place(_cfg(env, motions=str(folder), **kw), env / f"run_{folder.name}", show_progress=False, protocol=protocols.for_scene)
         m = json.loads((env / f"run_{folder.name}" / "manifest.json").read_text())
         assert [c["intent"] for c in m["clips"]] == ["dancing"]
         gt = _gt(env / f"run_{folder.name}")
@@ -436,7 +437,7 @@ def test_resort_motion_folder_picks_the_clips_intents_and_drives_the_subject(env
     assert np.abs(kp["resort_salsa"][:, :, :2] - kp["resort_proc"][:, :, :2]).max() > 1.0
     with pytest.raises(RangebenchError, match=r"resort_intents.*holds 1 intent \(dancing\), 2 clips"):
         run_place(_cfg(env, motions=str(salsa), **{**kw, "resort_intents": 2}), env / "run_two",
-                  show_progress=False)
+                  show_progress=False, protocol=protocols.for_scene)
 
 
 def test_resort_subject_intents_pool():

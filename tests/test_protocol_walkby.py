@@ -17,9 +17,9 @@ import pytest
 
 from rangebench import protocols
 from rangebench.errors import RangebenchError
-from rangebench.evaluate.metrics import match_frames, park_rows
+from rangebench.evaluate.metrics import match_frames
 from rangebench.evaluate.pipeline import Scored, Tracked
-from rangebench.protocols.park import Park, matched_by_character
+from rangebench.protocols.park import Park, matched_by_character, park_rows
 
 sys.path.insert(0, str(Path(__file__).parent))
 from evalscene import build_run  # noqa: E402
@@ -62,7 +62,7 @@ def test_a_third_protocol_is_one_file(walkby, tmp_path):
     # the near person detected where the ground truth has it, the far one never
     _store(run, {f: _det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]) for f in range(4)})
     res = run_eval(EvalOptions(run=run, bins="0,5,10,20,30", tiles=TILES, intent=False, rerun=False, progress=False,
-                               n_boot=100))
+                               n_boot=100), protocols.get)
     assert res["protocol"] == "walkby" and res["tracker"] == "none"
     rows = {r["character_id"]: r for r in json.loads((run / "metrics.json").read_text())["rows"]}
     assert rows[1]["detection_rate"] == 1.0 and rows[2]["detection_rate"] == 0.0
@@ -84,4 +84,4 @@ def test_an_unknown_protocol_is_one_clear_error(tmp_path):
     build_run(tmp_path / "r", n_frames=2, protocol="walkby")  # written by a protocol this process does not know
     assert load_run(tmp_path / "r").protocol == "walkby"  # the run folder's reader knows no protocol
     with pytest.raises(RangebenchError, match=r"manifest.json: protocol: expected one of 'park', 'resort', got 'walkby'"):
-        run_eval(EvalOptions(run=tmp_path / "r", rerun=False, progress=False))
+        run_eval(EvalOptions(run=tmp_path / "r", rerun=False, progress=False), protocols.get)

@@ -16,6 +16,7 @@ from types import SimpleNamespace
 
 import pytest
 
+from rangebench import protocols
 from rangebench.errors import RangebenchError
 from rangebench.schedule import Unit, UnitFailed, Workers, ray_available, run_units, running_marker
 
@@ -362,7 +363,7 @@ def _place(scene_env, name, workers=None, kill_unit=None):
                       cutouts=0, body="mannequin", size=SIZE)
     out = scene_env["root"] / "runs" / name
     watcher = _kill_when_started(out / ".segments" / ".running", kill_unit, delay_s=2.0) if kill_unit else None
-    summary = run_place(cfg, out, show_progress=False, workers=workers)
+    summary = run_place(cfg, out, show_progress=False, workers=workers, protocol=protocols.for_scene)
     if watcher:
         watcher[0].join(5)
         assert "pid" in watcher[1], "the worker to kill was never seen"
@@ -425,7 +426,7 @@ def _eval(run_dir, workers=None, kill_unit=None):
     if kill_unit:
         watcher = _kill_when_started_glob(run_dir / ".sweep", kill_unit, delay_s=1.0)
     res = run_eval(EvalOptions(run=run_dir, bins="0,10,20,40", detector=DetectorConfig(), rerun=False,
-                               progress=False, n_boot=100, workers=workers))
+                               progress=False, n_boot=100, workers=workers), protocols.get)
     if watcher:
         watcher[0].join(5)
         assert "pid" in watcher[1], "the worker to kill was never seen"

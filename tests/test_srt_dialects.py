@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from rangebench import camera
+from rangebench import camera, protocols
 from rangebench.errors import RangebenchError
 from rangebench.telemetry import load_telemetry, parse_srt
 from tests.conftest import run_cli
@@ -325,7 +325,7 @@ def test_place_on_a_user_scene_records_the_user_given_telemetry(tmp_path):
         "  clip: clip.mp4\n  telemetry: {file: m2.SRT, altitude_m: 12, pitch_deg: -30}\n"
         "  ground: {mask_image: mask.png, classes: {0: other, 1: paved}}\n")
     run_place(PlaceConfig(scene=str(tmp_path / "mine.yaml"), characters=2, cutouts=0, body="mannequin"),
-              tmp_path / "run", show_progress=False)
+              tmp_path / "run", show_progress=False, protocol=protocols.for_scene)
     man = json.loads((tmp_path / "run" / "manifest.json").read_text())
     assert man["format_version"] == 1
     assert man["telemetry"]["user_given"] == {"altitude_m": 12.0, "pitch_deg": -30.0}

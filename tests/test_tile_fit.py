@@ -13,6 +13,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from evalscene import H, W, build_run  # noqa: E402
 
+from rangebench import protocols
+
 # The uniform grids on the 640x384 frame, written out by hand (neighbours overlap by at
 # least the overlap, the last column / row flush with the edge).
 N_FRAMES = 12  # the near person walks (camera slides) across the seam of two 320 tiles
@@ -42,7 +44,7 @@ def _fractions(run_dir: Path, detections: Path, tile_px: int, overlap_px: int) -
     from rangebench.evaluate.pipeline import EvalOptions, run_eval
 
     run_eval(EvalOptions(run=run_dir, tiles=TileConfig(tile_px=tile_px, overlap_px=overlap_px),
-                         detections_file=detections, rerun=False, intent=False, progress=False, n_boot=20))
+                         detections_file=detections, rerun=False, intent=False, progress=False, n_boot=20), protocols.get)
     rows = json.loads((run_dir / "metrics.json").read_text())["rows"]
     return {r["character_id"]: r["fits_in_tile_fraction"] for r in rows}
 

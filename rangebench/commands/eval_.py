@@ -318,6 +318,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JSON_OPTION,
     ):
         """Match detections to ground truth, bin by distance, write metrics, figure and run.rrd."""
+        from rangebench import protocols
         from rangebench.evaluate.pipeline import EvalOptions, run_eval
         from rangebench.runio import latest_run, runs_root
 
@@ -340,5 +341,5 @@ def register(app: typer.Typer) -> None:
         from rangebench.runio import disk_full_is_one_line
 
         with disk_full_is_one_line(run):
-            result = run_eval(opts)
+            result = run_eval(opts, protocols.get)
         emit(result, as_json, print_result)

@@ -83,6 +83,7 @@ def register(app: typer.Typer) -> None:
     ):
         """Place avatars and cutouts on a scene's footage (Park protocol; Resort for --scene resort)
         and write the composite clip, ground truth and Rerun recording to a run folder."""
+        from rangebench import protocols
         from rangebench.place.run import run_place
 
         cfg = place_config(scene=scene, seed=seed, sequences=sequences, characters=characters, cutouts=cutouts,
@@ -92,5 +93,6 @@ def register(app: typer.Typer) -> None:
         from rangebench.runio import disk_full_is_one_line, runs_root
 
         with disk_full_is_one_line(out or runs_root()):
-            result = run_place(cfg, out, show_progress=True, workers=workers_from_cli(workers, ray))
+            result = run_place(cfg, out, show_progress=True, workers=workers_from_cli(workers, ray),
+                               protocol=protocols.for_scene)
         emit(result, as_json, _print_text)

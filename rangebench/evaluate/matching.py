@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import math
+from typing import Sequence
+
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from rangebench.boxes import box_iou
-from rangebench.types import COCO_SIGMAS, KPT_CONF_VISIBLE
+from rangebench.protocols.base import FrameMatch
+from rangebench.runfolder import GroundTruthSet
+from rangebench.types import COCO_SIGMAS, KPT_CONF_VISIBLE, PoseDetections
 
 IOU_MATCH = 0.3  # the paper's Park threshold
+KPT_RANGE_MIN = 8  # keypoints a detection needs to count as a pose (the keypoint range's level)
 
 
 def iou_matrix(a_xyxy, b_xyxy) -> np.ndarray:
@@ -37,6 +42,8 @@ def match_frame(gt_xyxy, det_xyxy, iou_min: float = IOU_MATCH) -> tuple[np.ndarr
     # Pairs under the threshold must never be chosen over leaving both unmatched, so
     # they get zero weight and are dropped after the assignment.
     w = np.where(iou >= iou_min, iou, 0.0)
+    from scipy.optimize import linear_sum_assignment  # scipy.optimize takes 0.8 s to import: only when matching
+
     rows, cols = linear_sum_assignment(w, maximize=True)
     for r, c in zip(rows, cols):
         if iou[r, c] >= iou_min and w[r, c] > 0:
@@ -65,3 +72,28 @@ def oks(gt_kpt_xy_px, gt_vis, det_kpt_xy_px, area_px2: float, sigmas=COCO_SIGMAS
 def visible_keypoints(kpt_conf, threshold: float = KPT_CONF_VISIBLE) -> np.ndarray:
     """Number of keypoints with confidence > ``threshold`` per detection: (n, 17) -> (n,)."""
     return (np.asarray(kpt_conf, float).reshape(-1, 17) > threshold).sum(axis=1)
+
+
+def nanmean(v) -> float:
+    """Mean of the finite values of ``v``; NaN when there are none."""
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if len(v) else math.nan
+
+
+def match_frames(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections], frames: Sequence[int],
+                 iou_min: float = IOU_MATCH) -> dict[int, FrameMatch]:
+    """Optimal IoU matching on every evaluated frame, with the OKS of each match."""
+    out = {}
+    for f in frames:
+        idx, xyxy, kxy, vis = gt.frame_arrays(f)
+        dets = dets_by_frame.get(int(f), PoseDetections.empty())
+        det_for, iou = match_frame(xyxy, dets.xyxy_px, iou_min)
+        ok = np.full(len(idx), np.nan)
+        for j, d in enumerate(det_for):
+            if d >= 0:
+                box_area = (xyxy[j, 2] - xyxy[j, 0]) * (xyxy[j, 3] - xyxy[j, 1])
+                area = float(gt.annotations[idx[j]].get("area") or box_area)
+                ok[j] = oks(kxy[j], vis[j], dets.kpt_xy_px[d], area)
+        out[int(f)] = FrameMatch(np.asarray(idx, np.int64), det_for, iou, ok)
+    return out

@@ -8,16 +8,16 @@ a character that was never matched) and becomes null in JSON.
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 
 from rangebench.binning import assign_bins, bin_label, first_crossing
 from rangebench.evaluate import range_fit
-from rangebench.evaluate.matching import IOU_MATCH, KPT_CONF_VISIBLE, match_frame, oks, visible_keypoints
+from rangebench.evaluate.matching import KPT_RANGE_MIN, match_frames, nanmean  # noqa: F401  (re-exported)
 from rangebench.protocols.base import FrameMatch  # noqa: F401  (the contract's type, re-exported)
-from rangebench.runfolder import GroundTruthSet, is_visible  # noqa: F401  (the ground truth's owner)
-from rangebench.types import INTENTS, NONE_INTENT, PoseDetections
+from rangebench.runfolder import GroundTruthSet, annotation_series, is_visible  # noqa: F401  (the ground truth's owner)
+from rangebench.types import INTENTS, NONE_INTENT
 
 C10_CONFIDENT = 0.8  # c10 threshold for the "confident" accuracy/coverage columns
 SERIES_ORDER = ("avatar", "real cutout", "rendered cutout", "cutout", "real")
@@ -26,93 +26,7 @@ ELEVATION_BINS_DEG = ((0.0, 20.0), (20.0, 40.0), (40.0, 90.01))
 MIN_CHARACTERS_FOR_CI = 3  # a bin with fewer gets no interval and is flagged (few_characters)
 RANGE_LEVELS = {"d50": 0.5, "d90": 0.9}
 KPT_LEVEL = 0.5  # range where half of the visible frames still give >= KPT_RANGE_MIN keypoints
-KPT_RANGE_MIN = 8
 INTENT_LEVEL = 0.5  # range where intent accuracy over answered characters falls below this
-
-
-def annotation_series(ann: dict) -> str:
-    """The series of a ground-truth annotation; runs made before series existed say only
-    ``source`` (``avatar`` / ``cutout``)."""
-    return ann.get("series") or ann.get("source", "avatar")
-
-
-def match_frames(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections], frames: Sequence[int],
-                 iou_min: float = IOU_MATCH) -> dict[int, FrameMatch]:
-    """Optimal IoU matching on every evaluated frame, with the OKS of each match."""
-    out = {}
-    for f in frames:
-        idx, xyxy, kxy, vis = gt.frame_arrays(f)
-        dets = dets_by_frame.get(int(f), PoseDetections.empty())
-        det_for, iou = match_frame(xyxy, dets.xyxy_px, iou_min)
-        ok = np.full(len(idx), np.nan)
-        for j, d in enumerate(det_for):
-            if d >= 0:
-                area = float(gt.annotations[idx[j]].get("area") or (xyxy[j, 2] - xyxy[j, 0]) * (xyxy[j, 3] - xyxy[j, 1]))
-                ok[j] = oks(kxy[j], vis[j], dets.kpt_xy_px[d], area)
-        out[int(f)] = FrameMatch(np.asarray(idx, np.int64), det_for, iou, ok)
-    return out
-
-
-def _nanmean(v) -> float:
-    v = np.asarray(v, float)
-    v = v[np.isfinite(v)]
-    return float(v.mean()) if len(v) else math.nan
-
-
-def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
-              matches: dict[int, FrameMatch]) -> list[dict]:
-    """One row per character per sequence over the evaluated frames where it is visible
-    (has an annotation): ``detection_rate`` = matched / visible frames,
-    ``visible_keypoints`` = mean number of keypoints with confidence > 0.5 over the
-    matched frames (NaN if never matched), ``distance_m`` = mean GT slant range."""
-    acc: dict[tuple[int, int], dict] = {}
-    for f in sorted(matches):
-        m = matches[f]
-        dets = dets_by_frame.get(f, PoseDetections.empty())
-        nvis = visible_keypoints(dets.kpt_conf, KPT_CONF_VISIBLE) if len(dets) else np.zeros(0)
-        for j, ai in enumerate(m.ann_idx):
-            a = gt.annotations[ai]
-            key = (int(a.get("sequence", 0)), int(a.get("character_id", 0)))
-            r = acc.setdefault(key, {"sequence": key[0], "character_id": key[1], "source": annotation_series(a),
-                                     "intent": a.get("intent"), "static": bool(a.get("static", False)),
-                                     "source_view_elevation_deg": a.get("source_view_elevation_deg"),
-                                     "frames": [], "matched": [], "kpts": [], "elev": [],
-                                     "dist": [], "ground": [], "height": [], "oks": []})
-            r["frames"].append(f)
-            d = int(m.det_idx[j])
-            r["matched"].append(d >= 0)
-            if d >= 0:
-                r["kpts"].append(float(nvis[d]))
-                r["oks"].append(float(m.oks[j]))
-            r["dist"].append(float(a.get("distance_m", math.nan)))
-            r["ground"].append(float(a.get("ground_range_m", math.nan)))
-            r["height"].append(float(a.get("pixel_height", math.nan)))
-            r["elev"].append(float(a.get("view_elevation_deg", math.nan)))
-    rows = []
-    for key in sorted(acc):
-        r = acc[key]
-        n = len(r["frames"])
-        nm = int(np.sum(r["matched"]))
-        rows.append({
-            "sequence": r["sequence"], "character_id": r["character_id"], "source": r["source"],
-            "intent": r["intent"], "n_frames": n, "n_matched": nm,
-            "detection_rate": nm / n if n else math.nan,
-            "visible_keypoints": _nanmean(r["kpts"]),
-            "n_frames_kpts8": int(np.sum(np.asarray(r["kpts"]) >= KPT_RANGE_MIN)),
-            "oks": _nanmean(r["oks"]),
-            "distance_m": _nanmean(r["dist"]),
-            "distance_min_m": float(np.nanmin(r["dist"])) if n and np.isfinite(r["dist"]).any() else math.nan,
-            "distance_max_m": float(np.nanmax(r["dist"])) if n and np.isfinite(r["dist"]).any() else math.nan,
-            "ground_range_m": _nanmean(r["ground"]),
-            "pixel_height": _nanmean(r["height"]),
-            "fits_in_tile_fraction": math.nan,  # eval fills it against the swept layout (evaluate.tile_fit)
-            "view_elevation_deg": _nanmean(r["elev"]), "source_view_elevation_deg": r["source_view_elevation_deg"],
-            "static": r["static"],
-            "first_frame": int(r["frames"][0]), "last_frame": int(r["frames"][-1]),
-            "intent_pred": None, "intent_abstained": False, "intent_pred_all_windows": None, "c10": math.nan,
-            "n_intent_windows": 0, "n_intent_windows_answered": 0,
-        })
-    return rows
 
 
 def elevation_split(rows: list[dict], edges: np.ndarray, rng: np.random.Generator, n_boot: int = 1000,
@@ -130,52 +44,6 @@ def elevation_split(rows: list[dict], edges: np.ndarray, rng: np.random.Generato
         out.append({"elevation": label, "lo_deg": lo, "hi_deg": min(hi, 90.0), "n_rows": len(sel),
                     "bins": [e for e in table if e["n_characters"]], "series": summary["series"]})
     return out
-
-
-def resort_rows(track_det: dict[int, int | None], dets_by_frame: dict[int, PoseDetections],
-                sequences: Sequence[tuple[int, int, int]], frames: Sequence[int],
-                distance_by_frame: dict[int, float], gt_distance_by_frame: dict[int, float] | None = None,
-                intent: str | None = None, series: str = "real",
-                subjects: dict[int, tuple[int, str | None]] | None = None) -> list[dict]:
-    """One row per sequence of the central track (the paper's Resort protocol):
-    ``detection_rate`` = fraction of evaluated frames where the track is alive,
-    ``visible_keypoints`` over tracked frames, ``distance_m`` = mean per-frame foot
-    distance from geometry over tracked frames (``gt_distance_m`` over all frames when
-    ground truth exists). A sequence whose track is never alive has no geometric
-    distance; it is binned by its GT distance when there is one (``distance_source``
-    says which), so that misses are not dropped from the bins. ``sequences``:
-    (index, frame_start, frame_stop);
-    ``subjects``: sequence -> (character id, intent) of its clip's subject (default
-    character 0 with ``intent``)."""
-    fset = sorted(int(f) for f in frames)
-    rows = []
-    for s, a, b in sequences:
-        fs = [f for f in fset if a <= f < b]
-        if not fs:
-            continue
-        alive = [f for f in fs if track_det.get(f) is not None]
-        kp = [float(visible_keypoints(dets_by_frame[f].kpt_conf[[track_det[f]]])[0]) for f in alive]
-        dist = [distance_by_frame.get(f, math.nan) for f in alive]
-        gd = [gt_distance_by_frame.get(f, math.nan) for f in fs] if gt_distance_by_frame else []
-        cid, sub_intent = (subjects or {}).get(int(s), (0, intent))
-        geo_m, gt_m = _nanmean(dist), (_nanmean(gd) if gd else math.nan)
-        src = "geometry" if math.isfinite(geo_m) else ("ground_truth" if math.isfinite(gt_m) else None)
-        rows.append({
-            "sequence": int(s), "character_id": int(cid), "source": series, "intent": sub_intent,
-            "n_frames": len(fs), "n_matched": len(alive), "detection_rate": len(alive) / len(fs),
-            "visible_keypoints": _nanmean(kp), "oks": math.nan,
-            "n_frames_kpts8": int(np.sum(np.asarray(kp) >= KPT_RANGE_MIN)), "cluster_id": f"subject {cid}",
-            "distance_m": geo_m if src == "geometry" else gt_m, "distance_source": src,
-            "geometry_distance_m": geo_m,
-            "distance_min_m": float(np.nanmin(dist)) if np.isfinite(dist).any() else math.nan,
-            "distance_max_m": float(np.nanmax(dist)) if np.isfinite(dist).any() else math.nan,
-            "gt_distance_m": gt_m,
-            "ground_range_m": math.nan, "pixel_height": math.nan, "fits_in_tile_fraction": math.nan,
-            "first_frame": fs[0], "last_frame": fs[-1],
-            "intent_pred": None, "intent_abstained": False, "intent_pred_all_windows": None, "c10": math.nan,
-            "n_intent_windows": 0, "n_intent_windows_answered": 0,
-        })
-    return rows
 
 
 def _series_of(rows: list[dict]) -> list[str]:
@@ -196,14 +64,14 @@ def intent_columns(sel: list[dict], weights: np.ndarray) -> dict:
     conf = np.isfinite(c10) & (c10 >= C10_CONFIDENT)
     n_ab = sum(1 for r in sel if r.get("intent_abstained"))
     forced = [r["intent_pred_all_windows"] == r["intent"] for r in sel if r.get("intent_pred_all_windows")]
-    return {"intent_accuracy": _nanmean(correct),
+    return {"intent_accuracy": nanmean(correct),
             "intent_accuracy_ci": _cluster_ci(correct, weights[:, answered], len(ip) < MIN_CHARACTERS_FOR_CI,
                                               proportion=True),
             "n_intent": len(ip), "n_intent_abstained": n_ab,
             "intent_coverage": len(ip) / (len(ip) + n_ab) if ip or n_ab else math.nan,
-            "intent_accuracy_all_windows": _nanmean(np.array(forced, float)),
-            "c10_mean": _nanmean(c10),
-            "acc_at_c10_0.8": _nanmean(correct[conf]) if len(ip) else math.nan,
+            "intent_accuracy_all_windows": nanmean(np.array(forced, float)),
+            "c10_mean": nanmean(c10),
+            "acc_at_c10_0.8": nanmean(correct[conf]) if len(ip) else math.nan,
             "coverage_c10_0.8": float(conf.mean()) if len(ip) else math.nan}
 
 
@@ -241,7 +109,7 @@ def signalling_columns(sel: list[dict], weights: np.ndarray, few_min: int = MIN_
         n = int(sum(member))
         few = n < few_min
         out.update({n_key: n, hit_key: int(np.nansum(v)) if n else 0,
-                    name: _nanmean(v), f"{name}_ci": _cluster_ci(v, weights, few, proportion=True),
+                    name: nanmean(v), f"{name}_ci": _cluster_ci(v, weights, few, proportion=True),
                     f"few_{n_key[2:]}": 0 < n < few_min})
     return out
 
@@ -285,8 +153,8 @@ def intent_summary(rows: list[dict]) -> dict:
     forced = [r["intent_pred_all_windows"] == r["intent"] for r in rows if r.get("intent_pred_all_windows")]
     return {"n_answered": len(ans), "n_abstained": n_ab,
             "coverage": len(ans) / (len(ans) + n_ab) if ans or n_ab else math.nan,
-            "accuracy_answered": _nanmean(np.array(ans, float)),
-            "accuracy_all_windows": _nanmean(np.array(forced, float))}
+            "accuracy_answered": nanmean(np.array(ans, float)),
+            "accuracy_all_windows": nanmean(np.array(forced, float))}
 
 
 def intent_coverage_line(series_summary: dict, rule: dict | None) -> str | None:
@@ -392,11 +260,11 @@ def _bin_entry(srows: list[dict], members: np.ndarray, weights: np.ndarray, lo: 
     entry = {
         "bin": bin_label(lo, hi), "lo_m": lo, "hi_m": hi, "series": s,
         "n_characters": len(sel), "n_frames": int(sum(r["n_frames"] for r in sel)), "few_characters": few,
-        "mean_distance_m": _nanmean([r["distance_m"] for r in sel]),
-        "detection_rate": _nanmean(det), "detection_rate_ci": _cluster_ci(det, w, few, proportion=True),
-        "visible_keypoints": _nanmean(kp), "visible_keypoints_ci": _cluster_ci(kp, w, few),
+        "mean_distance_m": nanmean([r["distance_m"] for r in sel]),
+        "detection_rate": nanmean(det), "detection_rate_ci": _cluster_ci(det, w, few, proportion=True),
+        "visible_keypoints": nanmean(kp), "visible_keypoints_ci": _cluster_ci(kp, w, few),
         "n_with_keypoints": int(np.isfinite(kp).sum()),
-        "oks_mean": _nanmean([r["oks"] for r in sel]),
+        "oks_mean": nanmean([r["oks"] for r in sel]),
         "oks_ap": math.nan, "oks_ap50": math.nan,
         **intent_columns(sel, w),
         **signalling_columns(sel, w),
@@ -464,7 +332,7 @@ def series_summary(srows: list[dict], weights: np.ndarray, scheme: str, bins: li
     out["sequences_for_5m"] = range_fit.sequences_for_target(out["d50_ci_m"], det.obs.n_clusters,
                                                              out["n_sequences"])
     out.update(_legacy_crossing(bins, weights, threshold))
-    out["detection_rate"] = _nanmean([r["detection_rate"] for r in srows])
+    out["detection_rate"] = nanmean([r["detection_rate"] for r in srows])
     out["intent"] = intent_summary(srows)
     out["signalling"] = signalling_summary(srows, weights)
     return out, det

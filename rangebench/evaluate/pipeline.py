@@ -15,10 +15,11 @@ import time
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
-from rangebench import progress, protocols, runio
+from rangebench import progress, runio
 from rangebench import runfolder as rf
 from rangebench.binning import parse_bins
 from rangebench.errors import RangebenchError, field_error, file_error
@@ -33,7 +34,8 @@ from rangebench.evaluate.metrics import (
     range_text,
 )
 from rangebench.evaluate.tile_fit import swept_tiles, with_fits_in_tile
-from rangebench.protocols.base import Scored, Tracked  # noqa: F401  (the contract's types, re-exported)
+from rangebench.protocols.base import Protocol, Scored, Tracked  # noqa: F401  (the contract's types, re-exported)
+from rangebench.protocols.catalog import names as protocol_names
 from rangebench.runfolder import (
     DETECTIONS,
     EVAL_MANIFEST,
@@ -80,8 +82,8 @@ class EvalOptions:
             raise field_error("stride", f"expected an integer >= 1, got {self.stride}")
         if self.detections_file is not None and not Path(self.detections_file).is_file():
             raise file_error(self.detections_file, "detections file not found")
-        if self.protocol is not None:
-            protocols.get(self.protocol)  # one clear error naming the known protocols
+        if self.protocol is not None and self.protocol not in protocol_names():
+            raise RangebenchError(f"protocol: expected one of {', '.join(protocol_names())}, got {self.protocol!r}")
 
 
 # ----------------------------------------------------------------------------- detections I/O
@@ -339,8 +341,12 @@ def _summary_text(result: dict) -> str:
 
 # ----------------------------------------------------------------------------- the pipeline
 
-def run_eval(opts: EvalOptions) -> dict:
+def run_eval(opts: EvalOptions, protocol: Protocol | Callable[[str], Protocol]) -> dict:
     """Evaluate one run folder; returns the result that ``--json`` prints.
+
+    ``protocol``: the protocol, or the lookup by name (``rangebench.protocols.get``, which
+    the caller hands in: eval does not import the registry, which sits above the stages
+    with the plugins) of ``opts.protocol``, else of the one the run's manifest names.
 
     Cached-or-swept detections -> the protocol's tracker -> its per-character rows ->
     intent -> distance bins -> outputs. The run folder's lock (``runfolder.lock``) is held
@@ -348,10 +354,10 @@ def run_eval(opts: EvalOptions) -> dict:
     from rangebench.runfolder.lock import run_lock
 
     with run_lock(opts.run, "eval"):
-        return _run_eval(opts)
+        return _run_eval(opts, protocol)
 
 
-def _run_eval(opts: EvalOptions) -> dict:
+def _run_eval(opts: EvalOptions, lookup: Protocol | Callable[[str], Protocol]) -> dict:
     from rangebench.detect import DetectorConfig, TileConfig
 
     clock = _Clock()
@@ -359,7 +365,7 @@ def _run_eval(opts: EvalOptions) -> dict:
     edges = parse_bins(opts.bins)
     run = load_run(opts.run)
     rf.check_videos(run, for_rerun=opts.rerun)  # before any sweeping: the video holds every frame and decodes
-    protocol = protocols.get(opts.protocol or _manifest_protocol(run))
+    protocol = lookup if isinstance(lookup, Protocol) else lookup(opts.protocol or _manifest_protocol(run))
     protocol.check_run(run)
     frames = list(range(0, run.n_frames, int(opts.stride)))
     clock.lap("load_s")
@@ -403,7 +409,7 @@ def _run_eval(opts: EvalOptions) -> dict:
 
 def _manifest_protocol(run: RunFolder) -> str:
     """The run's protocol, one line naming manifest.json when no plugin has that name."""
-    known = protocols.names()
+    known = protocol_names()
     if run.protocol not in known:
         raise file_error(run.path / rf.MANIFEST,
                          f"protocol: expected one of {', '.join(map(repr, known))}, got {run.protocol!r}")

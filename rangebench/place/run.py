@@ -19,13 +19,14 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from rangebench import progress, protocols, runio
+from rangebench import progress, runio
 from rangebench import runfolder as rf
 from rangebench.errors import RangebenchError, field_error
 from rangebench.place.config import PlaceConfig
 from rangebench.place.finish import finish_run
 from rangebench.place.jobs import Job, PlacePlan, job_done, render_job
 from rangebench.place.placer import Placer
+from rangebench.protocols.base import Protocol
 
 log = logging.getLogger(__name__)
 
@@ -117,11 +118,13 @@ def _finished_summary(folder: Path, cfg: PlaceConfig) -> dict | None:
 
 def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progress: bool = True,
               on_sequence_done: Callable[[int], None] | None = None, debug: Callable | None = None,
-              scene=None, cutouts: list[dict] | None = None, protocol: protocols.Protocol | None = None,
+              protocol: Protocol | Callable[[object], Protocol], scene=None, cutouts: list[dict] | None = None,
               workers=None) -> dict:
     """Place characters on a scene's footage by its protocol; returns the summary ``--json`` prints.
 
-    ``protocol`` None: the one the scene follows (``protocols.for_scene``).
+    ``protocol``: the protocol, or the lookup that finds the one a scene config follows
+    (``rangebench.protocols.for_scene``, which the caller hands in: place does not import
+    the registry, which sits above the stages with the plugins).
     ``on_sequence_done(index)`` is called after each job is safely on disk (tests use it
     to simulate a kill); ``debug(frame, source_rgb, composite_rgb, pairs, drawn)`` sees
     every composited frame. Parallel ``workers`` (``rangebench.schedule.Workers``) run
@@ -146,16 +149,21 @@ def run_place(cfg: PlaceConfig, out_dir: str | Path | None = None, *, show_progr
                              on_sequence_done, debug)
 
 
+def _chosen(protocol: Protocol | Callable[[object], Protocol], scene_config) -> Protocol:
+    """``protocol`` itself, or the one its lookup finds for ``scene_config``."""
+    return protocol if isinstance(protocol, Protocol) else protocol(scene_config)
+
+
 def _place_locked(cfg: PlaceConfig, folder: Path, t0: float, scfg, scene, protocol, cutouts, workers,
                   show_progress: bool, on_sequence_done, debug) -> dict:
     """``run_place`` once the folder's checks passed and its lock is held: footage, plan, jobs."""
     if scene is None:
         from rangebench.scenes import open_scene
 
-        protocol = protocol or protocols.for_scene(scfg)
+        protocol = _chosen(protocol, scfg)
         scene = open_scene(scfg, size=cfg.size, frames=protocol.scene_frames(cfg, scfg), progress=show_progress,
                            workers=workers)
-    protocol = protocol or protocols.for_scene(getattr(scene, "config", None))
+    protocol = _chosen(protocol, getattr(scene, "config", None))
     timings = {"scene_s": round(time.perf_counter() - t0, 3)}
     _check_resumable(folder, cfg)  # the lock holder before us may have changed it
     if cutouts is None:

@@ -1,10 +1,14 @@
 """Study protocols as plugins: how a run is planned and composited (``rangebench place``)
 and how its detections become per-character rows (``rangebench eval``).
 
-The contract (the ``Protocol`` base class and the data it exchanges with place and eval)
-is ``rangebench.protocols.base``; this module is the registry. Both are at the bottom of
-the layers and import no stage. A plugin is a module that defines a ``Protocol``
-subclass; it is found by name, and only the one asked for is imported:
+The contract (the ``Protocol`` base class, its options and the data it exchanges with
+place and eval) is ``rangebench.protocols.base`` and the names are
+``rangebench.protocols.catalog``; both are at the bottom of the layers and import no
+stage. This module is the registry: it loads a plugin (a module that defines a
+``Protocol`` subclass and imports the stage helpers it needs) by name, only the one
+asked for, so it sits above the stages, with the plugins. The stages never import it:
+their caller (the CLI, the Python API, a study) hands ``place`` and ``eval`` the
+protocol, or the lookup that finds it. Names come from
 
 - entry points of the group ``rangebench.protocols`` (``name = "package.module:Class"``
   in a package's ``[project.entry-points."rangebench.protocols"]``), so another package
@@ -25,42 +29,19 @@ import importlib
 
 from rangebench.errors import RangebenchError
 from rangebench.protocols.base import Protocol
+from rangebench.protocols.catalog import (
+    BUILTIN,
+    DEFAULT,
+    ENTRY_POINT_GROUP,
+    names,
+    plugin_targets,
+    register,
+    registered,
+    unregister,
+)
 
-__all__ = ["BUILTIN", "DEFAULT", "ENTRY_POINT_GROUP", "Protocol", "for_scene", "get", "names", "register",
-           "unregister"]
-
-ENTRY_POINT_GROUP = "rangebench.protocols"
-# name -> "module:Class" of the protocols that ship with rangebench (pyproject declares the same)
-BUILTIN = {"park": "rangebench.protocols.park:Park", "resort": "rangebench.protocols.resort:Resort"}
-DEFAULT = "park"  # the protocol of a scene no other protocol claims
-
-_REGISTRY: dict[str, Protocol] = {}
-
-
-def register(protocol: Protocol) -> Protocol:
-    """Make ``protocol`` known by its ``name`` (a later registration replaces it)."""
-    if not protocol.name:
-        raise ValueError("a protocol needs a name")
-    _REGISTRY[protocol.name] = protocol
-    return protocol
-
-
-def unregister(name: str) -> None:
-    """Forget the protocol ``name`` (a test's own protocol, when the test ends)."""
-    _REGISTRY.pop(name, None)
-
-
-def _entry_points() -> dict[str, str]:
-    """name -> "module:attr" of the installed entry points of the group."""
-    from importlib.metadata import entry_points
-
-    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
-
-
-def plugin_targets() -> dict[str, str]:
-    """name -> "module:attr" of every protocol that can be loaded by name (the built-in
-    table, then the entry points, which may add or replace one)."""
-    return {**BUILTIN, **_entry_points()}
+__all__ = ["BUILTIN", "DEFAULT", "ENTRY_POINT_GROUP", "Protocol", "for_scene", "get", "names",
+           "plugin_targets", "register", "unregister"]
 
 
 def _load(name: str, target: str) -> Protocol:
@@ -77,19 +58,15 @@ def _load(name: str, target: str) -> Protocol:
         raise RangebenchError(f"protocol {name!r}: {target} is not a rangebench Protocol")
     if proto.name != name:
         raise RangebenchError(f"protocol {name!r}: {target} calls itself {proto.name!r}")
-    return _REGISTRY.get(name) or register(proto)
-
-
-def names() -> list[str]:
-    """Every protocol's name, sorted (nothing is imported)."""
-    return sorted(set(_REGISTRY) | set(plugin_targets()))
+    return registered(name) or register(proto)
 
 
 def get(name: str) -> Protocol:
     """The protocol called ``name`` (its plugin imported on first use); one clear error
     naming the known ones otherwise."""
-    if name in _REGISTRY:
-        return _REGISTRY[name]
+    known = registered(name)
+    if known is not None:
+        return known
     targets = plugin_targets()
     if name not in targets:
         raise RangebenchError(f"protocol: expected one of {', '.join(names())}, got {name!r}")
@@ -110,3 +87,4 @@ def for_scene(scene_config) -> Protocol:
         raise RangebenchError(f"{getattr(scene_config, 'name', 'scene')}: protocols {who} both claim this scene; "
                               f"set 'protocol:' in its YAML to one of them")
     return claims[0] if claims else get(DEFAULT)
+

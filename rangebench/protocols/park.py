@@ -6,18 +6,19 @@ The default protocol of every scene no other protocol claims."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from rangebench.errors import file_error
-from rangebench.evaluate.metrics import match_frames, park_rows
+from rangebench.evaluate.matching import KPT_CONF_VISIBLE, KPT_RANGE_MIN, match_frames, nanmean, visible_keypoints
 from rangebench.place.config import placement_edges
 from rangebench.place.motion_source import dealt_intents
 from rangebench.place.plan import IntentDealer, PlanState, plan_sequence, sequence_spans
-from rangebench.protocols import register
-from rangebench.protocols.base import Job, PlacePlan, Protocol, Scored, SequenceSpan, Tracked
-from rangebench.runfolder import GROUND_TRUTH
+from rangebench.protocols.base import CharacterRow, FrameMatch, Job, PlacePlan, Protocol, Scored, SequenceSpan, Tracked
+from rangebench.runfolder import GROUND_TRUTH, GroundTruthSet, annotation_series
 from rangebench.track import ByteTrackAdapter
-from rangebench.types import Placement
+from rangebench.types import Placement, PoseDetections
 
 
 def plan_placements(scene, cfg, spans: list[SequenceSpan], cutouts: list[dict]) -> list[list[Placement]]:
@@ -41,6 +42,62 @@ def matched_by_character(gt, matches: dict, frames: list[int]) -> dict[tuple[int
             fs.append(f)
             idx.append(int(d))
     return out
+
+
+def park_rows(gt: GroundTruthSet, dets_by_frame: dict[int, PoseDetections],
+              matches: dict[int, FrameMatch]) -> list[CharacterRow]:
+    """One row per character per sequence over the evaluated frames where it is visible
+    (has an annotation): ``detection_rate`` = matched / visible frames,
+    ``visible_keypoints`` = mean number of keypoints with confidence > 0.5 over the
+    matched frames (NaN if never matched), ``distance_m`` = mean GT slant range."""
+    acc: dict[tuple[int, int], dict] = {}
+    for f in sorted(matches):
+        m = matches[f]
+        dets = dets_by_frame.get(f, PoseDetections.empty())
+        nvis = visible_keypoints(dets.kpt_conf, KPT_CONF_VISIBLE) if len(dets) else np.zeros(0)
+        for j, ai in enumerate(m.ann_idx):
+            a = gt.annotations[ai]
+            key = (int(a.get("sequence", 0)), int(a.get("character_id", 0)))
+            r = acc.setdefault(key, {"sequence": key[0], "character_id": key[1], "source": annotation_series(a),
+                                     "intent": a.get("intent"), "static": bool(a.get("static", False)),
+                                     "source_view_elevation_deg": a.get("source_view_elevation_deg"),
+                                     "frames": [], "matched": [], "kpts": [], "elev": [],
+                                     "dist": [], "ground": [], "height": [], "oks": []})
+            r["frames"].append(f)
+            d = int(m.det_idx[j])
+            r["matched"].append(d >= 0)
+            if d >= 0:
+                r["kpts"].append(float(nvis[d]))
+                r["oks"].append(float(m.oks[j]))
+            r["dist"].append(float(a.get("distance_m", math.nan)))
+            r["ground"].append(float(a.get("ground_range_m", math.nan)))
+            r["height"].append(float(a.get("pixel_height", math.nan)))
+            r["elev"].append(float(a.get("view_elevation_deg", math.nan)))
+    rows = []
+    for key in sorted(acc):
+        r = acc[key]
+        n = len(r["frames"])
+        nm = int(np.sum(r["matched"]))
+        rows.append({
+            "sequence": r["sequence"], "character_id": r["character_id"], "source": r["source"],
+            "intent": r["intent"], "n_frames": n, "n_matched": nm,
+            "detection_rate": nm / n if n else math.nan,
+            "visible_keypoints": nanmean(r["kpts"]),
+            "n_frames_kpts8": int(np.sum(np.asarray(r["kpts"]) >= KPT_RANGE_MIN)),
+            "oks": nanmean(r["oks"]),
+            "distance_m": nanmean(r["dist"]),
+            "distance_min_m": float(np.nanmin(r["dist"])) if n and np.isfinite(r["dist"]).any() else math.nan,
+            "distance_max_m": float(np.nanmax(r["dist"])) if n and np.isfinite(r["dist"]).any() else math.nan,
+            "ground_range_m": nanmean(r["ground"]),
+            "pixel_height": nanmean(r["height"]),
+            "fits_in_tile_fraction": math.nan,  # eval fills it against the swept layout (evaluate.tile_fit)
+            "view_elevation_deg": nanmean(r["elev"]), "source_view_elevation_deg": r["source_view_elevation_deg"],
+            "static": r["static"],
+            "first_frame": int(r["frames"][0]), "last_frame": int(r["frames"][-1]),
+            "intent_pred": None, "intent_abstained": False, "intent_pred_all_windows": None, "c10": math.nan,
+            "n_intent_windows": 0, "n_intent_windows_answered": 0,
+        })
+    return rows
 
 
 class Park(Protocol):
@@ -87,5 +144,3 @@ class Park(Protocol):
                              for f in frames}}
         return Scored(park_rows(run.gt, dets, matches), per_char, matches, tracks)
 
-
-register(Park())

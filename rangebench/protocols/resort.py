@@ -13,19 +13,19 @@ CPU-sized defaults: 3 intents x 8 s (the paper: 10 intents x 30 s at 4K; pass
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import numpy as np
 
 from rangebench import camera
 from rangebench.errors import RangebenchError, field_error
-from rangebench.evaluate.matching import iou_matrix
-from rangebench.evaluate.metrics import annotation_series, resort_rows
+from rangebench.evaluate.matching import KPT_RANGE_MIN, iou_matrix, nanmean, visible_keypoints
 from rangebench.place.motion_source import placement_intents
 from rangebench.place.plan import PLAN_HEIGHT_M, facing_camera_yaw
-from rangebench.protocols import register
-from rangebench.protocols.base import Job, PlacePlan, Protocol, Scored, SequenceSpan, Tracked
+from rangebench.protocols.base import CharacterRow, Job, PlacePlan, Protocol, Scored, SequenceSpan, Tracked
+from rangebench.runfolder import annotation_series
 from rangebench.track import central_track
-from rangebench.types import Placement
+from rangebench.types import Placement, PoseDetections
 
 NEAR_M, FAR_M = 5.0, 65.0  # the protocol's distance span
 
@@ -169,6 +169,52 @@ def gt_distances(run, dets_by_frame, track: dict[int, int | None], frames: list[
     return out
 
 
+def resort_rows(track_det: dict[int, int | None], dets_by_frame: dict[int, PoseDetections],
+                sequences: Sequence[tuple[int, int, int]], frames: Sequence[int],
+                distance_by_frame: dict[int, float], gt_distance_by_frame: dict[int, float] | None = None,
+                intent: str | None = None, series: str = "real",
+                subjects: dict[int, tuple[int, str | None]] | None = None) -> list[CharacterRow]:
+    """One row per sequence of the central track (the paper's Resort protocol):
+    ``detection_rate`` = fraction of evaluated frames where the track is alive,
+    ``visible_keypoints`` over tracked frames, ``distance_m`` = mean per-frame foot
+    distance from geometry over tracked frames (``gt_distance_m`` over all frames when
+    ground truth exists). A sequence whose track is never alive has no geometric
+    distance; it is binned by its GT distance when there is one (``distance_source``
+    says which), so that misses are not dropped from the bins. ``sequences``:
+    (index, frame_start, frame_stop);
+    ``subjects``: sequence -> (character id, intent) of its clip's subject (default
+    character 0 with ``intent``)."""
+    fset = sorted(int(f) for f in frames)
+    rows = []
+    for s, a, b in sequences:
+        fs = [f for f in fset if a <= f < b]
+        if not fs:
+            continue
+        alive = [f for f in fs if track_det.get(f) is not None]
+        kp = [float(visible_keypoints(dets_by_frame[f].kpt_conf[[track_det[f]]])[0]) for f in alive]
+        dist = [distance_by_frame.get(f, math.nan) for f in alive]
+        gd = [gt_distance_by_frame.get(f, math.nan) for f in fs] if gt_distance_by_frame else []
+        cid, sub_intent = (subjects or {}).get(int(s), (0, intent))
+        geo_m, gt_m = nanmean(dist), (nanmean(gd) if gd else math.nan)
+        src = "geometry" if math.isfinite(geo_m) else ("ground_truth" if math.isfinite(gt_m) else None)
+        rows.append({
+            "sequence": int(s), "character_id": int(cid), "source": series, "intent": sub_intent,
+            "n_frames": len(fs), "n_matched": len(alive), "detection_rate": len(alive) / len(fs),
+            "visible_keypoints": nanmean(kp), "oks": math.nan,
+            "n_frames_kpts8": int(np.sum(np.asarray(kp) >= KPT_RANGE_MIN)), "cluster_id": f"subject {cid}",
+            "distance_m": geo_m if src == "geometry" else gt_m, "distance_source": src,
+            "geometry_distance_m": geo_m,
+            "distance_min_m": float(np.nanmin(dist)) if np.isfinite(dist).any() else math.nan,
+            "distance_max_m": float(np.nanmax(dist)) if np.isfinite(dist).any() else math.nan,
+            "gt_distance_m": gt_m,
+            "ground_range_m": math.nan, "pixel_height": math.nan, "fits_in_tile_fraction": math.nan,
+            "first_frame": fs[0], "last_frame": fs[-1],
+            "intent_pred": None, "intent_abstained": False, "intent_pred_all_windows": None, "c10": math.nan,
+            "n_intent_windows": 0, "n_intent_windows_answered": 0,
+        })
+    return rows
+
+
 class Resort(Protocol):
     name = "resort"
 
@@ -234,5 +280,3 @@ class Resort(Protocol):
                   "distance_m": {str(f): v for f, v in dist.items()}}
         return Scored(rows, per_char, {}, tracks)
 
-
-register(Resort())

@@ -10,7 +10,7 @@ formats (COCO results rows of detections.json, the metrics.csv table).
 """
 
 from rangebench.runfolder.formats import METRICS_CSV_COLUMNS, from_coco_results, metrics_csv, to_coco_results
-from rangebench.runfolder.groundtruth import GroundTruthSet, is_visible
+from rangebench.runfolder.groundtruth import GroundTruthSet, annotation_series, is_visible
 from rangebench.runfolder.names import (
                                         CAMERA,
                                         CONFIG,
@@ -59,7 +59,7 @@ __all__ = [
     "CAMERA", "CONFIG", "DETECTIONS", "EVAL_MANIFEST", "GROUND_TRUTH", "MANIFEST", "MANIFEST_FORMAT",
     "METRICS_CSV", "METRICS_CSV_COLUMNS",
     "METRICS_JSON", "PLACEMENTS", "POSES", "REPLAY", "SEGMENTS", "STUDY", "TRACKS", "Clip", "GroundTruthSet",
-    "RunFolder", "check_videos",
+    "RunFolder", "annotation_series", "check_videos",
     "from_coco_results", "is_visible", "load_run", "metrics_csv", "read_camera", "read_detections", "read_geo_ref",
     "read_json", "read_metrics_rows", "read_poses", "to_coco_results", "write_camera", "write_config",
     "write_detections", "write_eval_manifest", "write_ground_truth", "write_manifest", "write_metrics",

@@ -16,6 +16,12 @@ def is_visible(ann: dict) -> bool:
     return float(ann.get("occluded_fraction", 0.0)) < 1.0 and w > 0 and h > 0
 
 
+def annotation_series(ann: dict) -> str:
+    """The series of a ground-truth annotation; runs made before series existed say only
+    ``source`` (``avatar`` / ``cutout``)."""
+    return ann.get("series") or ann.get("source", "avatar")
+
+
 @dataclass
 class GroundTruthSet:
     """COCO keypoint ground truth of a run, indexed by frame (= image id)."""

@@ -240,10 +240,10 @@ class SceneConfig(_Strict):
     @field_validator("protocol")
     @classmethod
     def _known_protocol(cls, v: str | None) -> str | None:
-        from rangebench import protocols
+        from rangebench.protocols.catalog import names
 
-        if v is not None and v not in protocols.names():
-            raise ValueError(f"one of {', '.join(protocols.names())}")
+        if v is not None and v not in names():
+            raise ValueError(f"one of {', '.join(names())}")
         return v
 
     @model_validator(mode="after")
