@@ -15,8 +15,9 @@ class RangebenchError(Exception):
 
 class FieldError(RangebenchError):
     """An option with a bad value: ``field`` is its name in the library (a config field or
-    parameter, e.g. ``resort_seconds``), ``problem`` what is wrong. The library speaks of
-    fields; the CLI names the flag that set it (``rangebench.commands.flags``)."""
+    parameter, e.g. ``sequence_length``, or a protocol's option ``resort.seconds``),
+    ``problem`` what is wrong. The library speaks of fields; the CLI names the flag that
+    set it (``rangebench.commands.flags``)."""
 
     def __init__(self, field: str, problem: str):
         super().__init__(f"{field}: {problem}")

@@ -90,7 +90,7 @@ def place(root: Path, protocol: str) -> Path:
                           body="mannequin", size=(640, 360))
     else:
         cfg = PlaceConfig(scene=str(root / "goldenresort.yaml"), seed=0, characters=1, cutouts=0, body="mannequin",
-                          size=(640, 360), resort_intents=1, resort_seconds=2.0)
+                          size=(640, 360), protocol_options={"resort": {"intents": 1, "seconds": 2.0}})
     run = root / protocol
     run_place(cfg, run, show_progress=False, protocol=protocols.for_scene)
     return run

@@ -293,7 +293,8 @@ def test_resort_one_subject_per_clip_sweeps_distance(env):
     from rangebench.place.run import run_place
 
     (env / "tinyresort.yaml").write_text(TINY_RESORT)
-    res = run_place(_cfg(env, scene=str(env / "tinyresort.yaml"), resort_intents=2, resort_seconds=0.4, size=(320, 180)),
+    res = run_place(_cfg(env, scene=str(env / "tinyresort.yaml"), size=(320, 180),
+                         protocol_options={"resort": {"intents": 2, "seconds": 0.4}}),
                     env / "resort", show_progress=False, protocol=protocols.for_scene)
     f = env / "resort"
     m = json.loads((f / "manifest.json").read_text())
@@ -423,7 +424,7 @@ def test_resort_motion_folder_picks_the_clips_intents_and_drives_the_subject(env
     src = Path(__file__).resolve().parent.parent / "avatars" / "motions" / "cmu-salsa" / "61_05.bvh.gz"
     shutil.copy(src, salsa / "dancing_salsa.bvh.gz")
     save_motion(proc / "dancing_proc.npz", generate_motion("dancing", 3, n_frames=60))
-    kw = dict(scene=str(env / "tinyresort.yaml"), resort_intents=1, resort_seconds=0.4, size=(320, 180))
+    kw = dict(scene=str(env / "tinyresort.yaml"), size=(320, 180), protocol_options={"resort": {"intents": 1, "seconds": 0.4}})
     kp = {}
     for folder in (salsa, proc):
         run_place(_cfg(env, motions=str(folder), **kw), env / f"run_{folder.name}", show_progress=False, protocol=protocols.for_scene)
@@ -435,8 +436,9 @@ def test_resort_motion_folder_picks_the_clips_intents_and_drives_the_subject(env
                                     sorted(gt["annotations"], key=lambda a: a["image_id"])])
     # same seed, same path: only the motion differs, so the keypoints do
     assert np.abs(kp["resort_salsa"][:, :, :2] - kp["resort_proc"][:, :, :2]).max() > 1.0
-    with pytest.raises(RangebenchError, match=r"resort_intents.*holds 1 intent \(dancing\), 2 clips"):
-        run_place(_cfg(env, motions=str(salsa), **{**kw, "resort_intents": 2}), env / "run_two",
+    with pytest.raises(RangebenchError, match=r"resort.intents.*holds 1 intent \(dancing\), 2 clips"):
+        run_place(_cfg(env, motions=str(salsa), **{**kw, "protocol_options": {"resort": {"intents": 2, "seconds": 0.4}}}),
+                  env / "run_two",
                   show_progress=False, protocol=protocols.for_scene)
 
 
@@ -447,13 +449,25 @@ def test_resort_subject_intents_pool():
     from rangebench.types import INTENTS
 
     rng = lambda: np.random.default_rng([0, 0x5245534F])  # noqa: E731
-    ten = subject_intents(PlaceConfig(resort_intents=10), rng())
+    from rangebench.protocols.resort import Resort
+
+    def cfg(n, **kw):
+        return PlaceConfig(protocol_options={"resort": {"intents": n}}, **kw)
+
+    ten = subject_intents(cfg(10), rng())
     assert sorted(ten) == sorted(INTENTS)
-    assert subject_intents(PlaceConfig(resort_intents=3), rng()) == ten[:3]  # the same seeded order
-    eleven = subject_intents(PlaceConfig(resort_intents=11, with_none=True), rng())
+    assert subject_intents(cfg(3), rng()) == ten[:3]  # the same seeded order
+    eleven = subject_intents(cfg(11, with_none=True), rng())
     assert sorted(eleven) == sorted(INTENTS + ("none",))
-    with pytest.raises(RangebenchError, match="resort_intents: expected 1..10, got 11"):
-        PlaceConfig(resort_intents=11)
+    with pytest.raises(RangebenchError, match="resort.intents: expected 1..10, got 11"):
+        Resort().options(cfg(11))
+    with pytest.raises(RangebenchError, match="resort.intents: expected at least 1 clip, got 0"):
+        Resort().options(cfg(0))
+    with pytest.raises(RangebenchError, match=r"resort.minutes: not an option of protocol 'resort' \(its options: "
+                                              r"intents, seconds\)"):
+        Resort().options(PlaceConfig(protocol_options={"resort": {"minutes": 1}}))
+    with pytest.raises(RangebenchError, match=r"protocol_options: no protocol 'robot' \(known: park, resort\)"):
+        PlaceConfig(protocol_options={"robot": {}})
 
 
 def test_none_share_deals_that_share_of_none_and_checks_its_value():

@@ -82,7 +82,14 @@ def test_only_the_plugin_asked_for_is_imported():
 
 
 ECHO = '''
+from dataclasses import dataclass, field
+
 from rangebench.protocols.park import Park
+
+
+@dataclass(frozen=True)
+class EchoOptions:
+    loudness: int = field(default=1, metadata={"help": "Echo: how loud."})
 
 
 class Echo(Park):
@@ -90,6 +97,7 @@ class Echo(Park):
 
     name = "echo"
     default = False
+    options_type = EchoOptions
 
     def rows(self, run, tracked, frames, iou_min):
         scored = super().rows(run, tracked, frames, iou_min)
@@ -104,8 +112,14 @@ from rangebench import EvalOptions, PlaceConfig, eval_run, place_run, protocols
 
 assert "echo" in protocols.names() and "echo_protocol" not in sys.modules  # known by name, not imported
 root = Path(sys.argv[1])
+from rangebench.commands.place import place_config, protocol_option_fields
+assert [p for p, _ in protocol_option_fields()["loudness"]] == ["echo"]  # its options are place flags
+base = dict(scene=str(root / "echoscene.yaml"), seed=0, sequences=1, sequence_length=4, characters=2, cutouts=0,
+            body="mannequin", size=None, cutout_source="real", motions=None, with_none=False, range_m=None)
+assert place_config(**base, loudness=3).protocol_options == {"echo": {"loudness": 3}}
 run = place_run(PlaceConfig(scene=str(root / "echoscene.yaml"), seed=0, sequences=1, sequence_length=4,
-                            characters=2, cutouts=0, body="mannequin", size=(384, 216)), root / "run")
+                            characters=2, cutouts=0, body="mannequin", size=(384, 216),
+                            protocol_options={"echo": {"loudness": 3}}), root / "run")
 (root / "none.json").write_text("[]")
 report = eval_run(EvalOptions(run=run.path, detections_file=root / "none.json", rerun=False, intent=False, n_boot=20))
 print(json.dumps({"place": run.protocol, "eval": report.protocol, "series": sorted(report.ranges),
@@ -133,3 +147,34 @@ def test_a_third_party_protocol_registers_through_the_entry_point(tmp_path):
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got == {"place": "echo", "eval": "echo", "series": ["echo"], "module": "echo_protocol"}
     assert json.loads((tmp_path / "run" / "manifest.json").read_text())["protocol"] == "echo"
+
+
+def test_place_config_fingerprints_and_documents_are_those_of_earlier_releases():
+    """A run folder placed before protocols had options resumes: the default config and a
+    Resort one hash as they did when ``resort_intents`` / ``resort_seconds`` were fields
+    (values recorded from that release), and their documents read back."""
+    from dataclasses import asdict
+
+    from rangebench.place import PlaceConfig
+    from rangebench.protocols.catalog import FLAT_OPTIONS
+    from rangebench.protocols.resort import ResortOptions
+
+    assert asdict(ResortOptions()) == FLAT_OPTIONS["resort"]
+    assert PlaceConfig().fingerprint() == "20d7041312d600b5"
+    resort = PlaceConfig(protocol_options={"resort": {"intents": 2, "seconds": 0.4}})
+    assert resort.fingerprint() == "09562e570d79f92a"
+    assert PlaceConfig(scene="resort", with_none=True, seed=3,
+                       protocol_options={"resort": {"intents": 11}}).fingerprint() == "0c81c1c8f2937b35"
+    old = {"body": "anny", "characters": 10, "crf": 20, "cutout_source": "real", "cutouts": 2, "preset": "veryfast",
+           "resort_intents": 2, "resort_seconds": 0.4, "scene": "park", "seed": 0, "sequence_length": None,
+           "sequences": None, "size": [384, 216]}
+    back = PlaceConfig.from_dict(old)
+    assert back.protocol_options == {"resort": {"intents": 2, "seconds": 0.4}} and back.size == (384, 216)
+    assert back.to_dict() == old and PlaceConfig.from_dict(PlaceConfig().to_dict()) == PlaceConfig()
+    # another protocol's options sit under protocol_options and change the fingerprint
+    claimed = PlaceConfig(protocol_options={"park": {"x": 1}})
+    assert claimed.to_dict()["protocol_options"] == {"park": {"x": 1}}
+    assert claimed.fingerprint() != PlaceConfig().fingerprint()
+    assert PlaceConfig.from_dict(claimed.to_dict()) == claimed
+    with pytest.raises(RangebenchError, match="park.x: protocol 'park' takes no options"):
+        protocols.get("park").options(claimed)

@@ -7,8 +7,6 @@ from rangebench.errors import FieldError, RangebenchError
 
 # fields whose flag is not "--" + the field with dashes
 FLAG_OF_FIELD = {
-    "resort_intents": "--intents",
-    "resort_seconds": "--seconds",
     "processes": "--workers",
     "height_m": "--height",
     "tile_px": "--tile",
@@ -17,7 +15,9 @@ FLAG_OF_FIELD = {
 
 
 def flag_of(field: str) -> str:
-    """``resort_seconds`` -> ``--seconds``; ``sequence_length`` -> ``--sequence-length``."""
+    """``sequence_length`` -> ``--sequence-length``; a protocol's option ``resort.seconds``
+    -> ``--seconds`` (the flags ``place`` builds from the protocols' options)."""
+    field = field.rpartition(".")[2]
     return FLAG_OF_FIELD.get(field, "--" + field.replace("_", "-"))
 
 

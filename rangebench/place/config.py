@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Mapping
 
 import numpy as np
 
 from rangebench.bodies import BODIES
 from rangebench.errors import field_error
+from rangebench.protocols.catalog import FLAT_OPTIONS
+from rangebench.protocols.catalog import names as protocol_names
 
 CUTOUT_SOURCES = ("real", "rendered", "any")
 
@@ -54,6 +57,18 @@ def _checked_range(range_m) -> tuple[float, float]:
     return (lo, hi)
 
 
+def _checked_protocol_options(opts) -> dict[str, dict[str, Any]]:
+    """``protocol_options`` as plain dicts by protocol name; a name no protocol has is one
+    error naming the known ones."""
+    if not isinstance(opts, Mapping) or not all(isinstance(o, Mapping) for o in opts.values()):
+        raise field_error("protocol_options", f"expected {{protocol: {{option: value}}}}, got {opts!r}")
+    known = protocol_names()
+    for name in opts:
+        if name not in known:
+            raise field_error("protocol_options", f"no protocol {name!r} (known: {', '.join(known)})")
+    return {str(p): dict(o) for p, o in opts.items()}
+
+
 def _check_choice(field: str, value, allowed) -> None:
     if value not in allowed:
         raise field_error(field, f"expected one of {', '.join(allowed)}, got {value!r}")
@@ -64,7 +79,9 @@ class PlaceConfig:
     """Everything that determines a placement run. Same config + same seed = same run.
 
     ``size`` None renders the scene at its configured size; ``sequences`` None uses the
-    scene's number of sequences. ``resort_*`` apply to the Resort protocol only.
+    scene's number of sequences. ``protocol_options``: each protocol's own options by
+    its name (``{"resort": {"intents": 10, "seconds": 30}}``), read by the protocol the
+    scene follows (``Protocol.options``); the others are kept, and change the fingerprint.
     """
 
     scene: str = "park"
@@ -77,9 +94,6 @@ class PlaceConfig:
     body: str = "anny"
     size: tuple[int, int] | None = None
     sequence_length: int | None = None
-    # Resort protocol: one clip per intent, ``resort_seconds`` long (paper: 30 s, 10 intents).
-    resort_intents: int = 3
-    resort_seconds: float = 8.0
     crf: int = 20
     preset: str = "veryfast"
     # a folder of motion files (.npz / .bvh) for the avatars instead of the procedural library
@@ -90,6 +104,7 @@ class PlaceConfig:
     none_share: float | None = None
     # Park: place characters only at slant ranges in [lo, hi) m (an adaptive study aims its next sequence)
     range_m: tuple[float, float] | None = None
+    protocol_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self):
         if self.characters < 1:
@@ -103,11 +118,7 @@ class PlaceConfig:
         if self.sequence_length is not None and self.sequence_length < 2:
             raise field_error("sequence_length", f"expected at least 2 frames, got {self.sequence_length}")
         self._check_none_share()
-        most = 11 if self.with_none else 10  # one clip per intent
-        if not 1 <= self.resort_intents <= most:
-            raise field_error("resort_intents", f"expected 1..{most}, got {self.resort_intents}")
-        if not self.resort_seconds > 0:
-            raise field_error("resort_seconds", f"expected > 0, got {self.resort_seconds}")
+        object.__setattr__(self, "protocol_options", _checked_protocol_options(self.protocol_options))
         if self.range_m is not None:
             object.__setattr__(self, "range_m", _checked_range(self.range_m))
         if self.size is not None:
@@ -124,14 +135,44 @@ class PlaceConfig:
         object.__setattr__(self, "with_none", True)
 
     def to_dict(self) -> dict:
+        """The config document (``run.json``, ``manifest.json``): the fields, the
+        protocols' options of ``FLAT_OPTIONS`` as flat ``<protocol>_<option>`` keys (as
+        before protocols had options), any others under ``protocol_options``."""
         d = asdict(self)
         d["size"] = list(self.size) if self.size else None
         d["range_m"] = list(self.range_m) if self.range_m else None
+        rest = {p: dict(o) for p, o in d.pop("protocol_options").items()}
+        for proto, defaults in FLAT_OPTIONS.items():
+            given = rest.pop(proto, {})
+            d.update({f"{proto}_{k}": given.pop(k, v) for k, v in defaults.items()})
+            if given:
+                rest[proto] = given
+        d["protocol_options"] = {p: o for p, o in rest.items() if o}
         for k, off in (("motions", None), ("with_none", False), ("range_m", None),
-                       ("none_share", None)):
+                       ("none_share", None), ("protocol_options", {})):
             if d[k] == off:
                 del d[k]  # runs without these options keep their fingerprint
         return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "PlaceConfig":
+        """The config of a document ``to_dict`` wrote (a run folder's, of this release or
+        an earlier one)."""
+        d = dict(d)
+        opts = {p: dict(o) for p, o in (d.pop("protocol_options", None) or {}).items()}
+        for proto, defaults in FLAT_OPTIONS.items():
+            flat = {k: d.pop(f"{proto}_{k}") for k in defaults if f"{proto}_{k}" in d}
+            flat = {k: v for k, v in flat.items() if v != defaults[k]}  # a default is no option given
+            if flat:
+                opts[proto] = {**flat, **opts.get(proto, {})}
+        for k in ("size", "range_m"):
+            if d.get(k) is not None:
+                d[k] = tuple(d[k])
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise field_error(unknown[0], "not a place option")
+        return cls(**d, protocol_options=opts)
 
     def fingerprint(self) -> str:
         """Hash of the options that change the output (resume refuses a different one)."""

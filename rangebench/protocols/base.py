@@ -3,6 +3,11 @@ plugin may use it): the ``Protocol`` base class and the plain data a protocol ha
 place (``PlacePlan`` of ``Job``s over ``SequenceSpan``s) and to eval (``Tracked``
 detections, ``Scored`` rows of ``CharacterRow``s with their ``FrameMatch``es).
 
+A plugin's place options are a frozen dataclass (``options_type``: each field an option
+with its default and a ``metadata={"help": ...}``, each a ``place`` flag ``--<field>``);
+``PlaceConfig.protocol_options[name]`` holds the values given and ``options(cfg)`` reads
+them over the defaults.
+
 The methods a plugin overrides::
 
     applies_to(scene_config) -> bool                     # a scene config that follows this protocol
@@ -12,15 +17,18 @@ The methods a plugin overrides::
     check_run(run)                                       # a run folder it cannot evaluate: one clear error
     track(run, dets_by_frame, stride, cached) -> Tracked # tracker over the evaluated frames
     rows(run, tracked, frames, iou_min) -> Scored        # one row per character per sequence
+    frame_scorer(run, iou_min) -> (frame, dets) -> [SubjectScore]  # replay: the subjects of each frame
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import TypedDict
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, Callable, Mapping, TypedDict
 
 import numpy as np
 
+from rangebench.errors import field_error
 from rangebench.types import Placement, PoseDetections
 
 # ----------------------------------------------------------------------------- place
@@ -165,6 +173,24 @@ class Scored:
     tracks_doc: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class SubjectScore:
+    """One subject a protocol scores in one frame, for ``replay`` (frame by frame, as the
+    telemetry arrives): ``det_idx`` the detection that finds it (-1: missed), ``foot_px``
+    the pixel whose ground point gives its live distance (None: no distance, not binned),
+    ``recorded_distance_m`` its distance in the run (NaN: unknown)."""
+
+    sequence: int
+    character_id: int
+    intent: str | None
+    det_idx: int
+    foot_px: tuple[float, float] | None
+    recorded_distance_m: float = math.nan
+
+
+FrameScorer = Callable[[int, PoseDetections], list[SubjectScore]]
+
+
 # ----------------------------------------------------------------------------- the plugin
 
 
@@ -178,6 +204,17 @@ class Protocol:
     name: str = ""
     default: bool = False
     stratified_by_distance: bool = False
+    options_type: type | None = None  # a frozen dataclass of the protocol's place options (None: it has none)
+
+    def options(self, cfg) -> Any:
+        """This protocol's options of the ``PlaceConfig`` ``cfg`` (an ``options_type``
+        instance; None when the protocol has none)."""
+        given = (getattr(cfg, "protocol_options", None) or {}).get(self.name, {})
+        if self.options_type is None:
+            if given:
+                raise field_error(f"{self.name}.{next(iter(given))}", f"protocol {self.name!r} takes no options")
+            return None
+        return options_of(self.options_type, given, self.name)
 
     def applies_to(self, scene_config) -> bool:
         return False
@@ -199,3 +236,19 @@ class Protocol:
 
     def rows(self, run, tracked: Tracked, frames: list[int], iou_min: float) -> Scored:
         raise NotImplementedError(f"protocol {self.name!r} does not evaluate")
+
+    def frame_scorer(self, run, iou_min: float) -> FrameScorer:
+        """For ``replay``: a function of (frame, its detections) -> the frame's
+        ``SubjectScore``s, called in frame order (it may keep state, e.g. a track)."""
+        raise NotImplementedError(f"protocol {self.name!r} does not replay")
+
+
+def options_of(options_type: type, given: Mapping[str, Any], owner: str) -> Any:
+    """``options_type(**given)``; an option it does not have is one error naming it
+    (``<owner>.<option>``) and the ones it has."""
+    known = [f.name for f in fields(options_type)]
+    unknown = sorted(set(given) - set(known))
+    if unknown:
+        raise field_error(f"{owner}.{unknown[0]}", f"not an option of protocol {owner!r} (its options: "
+                                                   f"{', '.join(known) or 'none'})")
+    return options_type(**given)

@@ -11,11 +11,29 @@ import math
 import numpy as np
 
 from rangebench.errors import file_error
-from rangebench.evaluate.matching import KPT_CONF_VISIBLE, KPT_RANGE_MIN, match_frames, nanmean, visible_keypoints
+from rangebench.evaluate.matching import (
+    KPT_CONF_VISIBLE,
+    KPT_RANGE_MIN,
+    match_frame,
+    match_frames,
+    nanmean,
+    visible_keypoints,
+)
 from rangebench.place.config import placement_edges
 from rangebench.place.motion_source import dealt_intents
 from rangebench.place.plan import IntentDealer, PlanState, plan_sequence, sequence_spans
-from rangebench.protocols.base import CharacterRow, FrameMatch, Job, PlacePlan, Protocol, Scored, SequenceSpan, Tracked
+from rangebench.protocols.base import (
+    CharacterRow,
+    FrameMatch,
+    FrameScorer,
+    Job,
+    PlacePlan,
+    Protocol,
+    Scored,
+    SequenceSpan,
+    SubjectScore,
+    Tracked,
+)
 from rangebench.runfolder import GROUND_TRUTH, GroundTruthSet, annotation_series
 from rangebench.track import ByteTrackAdapter
 from rangebench.types import Placement, PoseDetections
@@ -144,3 +162,25 @@ class Park(Protocol):
                              for f in frames}}
         return Scored(park_rows(run.gt, dets, matches), per_char, matches, tracks)
 
+    def frame_scorer(self, run, iou_min: float) -> FrameScorer:
+        """Every ground-truth character of the frame matched (IoU) to its detections; its
+        live distance from its annotated foot pixel. A run without ground truth has no
+        subjects (replay then gives the detections' distances only)."""
+        if run.gt is None:
+            return lambda frame, dets: []
+        return lambda frame, dets: frame_subjects(run.gt, frame, dets, iou_min)
+
+
+def frame_subjects(gt: GroundTruthSet, frame: int, dets: PoseDetections, iou_min: float) -> list[SubjectScore]:
+    """The characters annotated in ``frame`` (``GroundTruthSet.by_frame`` order), each with
+    its matched detection; the foot pixel is the annotation's (else its box's bottom centre)."""
+    idx, xyxy, _, _ = gt.frame_arrays(frame)
+    det_for, _ = match_frame(xyxy, dets.xyxy_px, iou_min)
+    out = []
+    for j, k in enumerate(idx):
+        a, b = gt.annotations[k], xyxy[j]
+        foot = a.get("foot_px") or [(b[0] + b[2]) / 2, b[3]]
+        out.append(SubjectScore(int(a.get("sequence", 0)), int(a.get("character_id", 0)), a.get("intent"),
+                                int(det_for[j]), (float(foot[0]), float(foot[1])),
+                                float(a.get("distance_m", math.nan))))
+    return out

@@ -6,6 +6,7 @@ paper's greedy tracker and scores each sequence by how long that track is alive,
 keypoints and its foot distance from geometry (no ground truth needed).
 
 Scenes of the Resort world, or configs saying ``protocol: resort``, follow it.
+Its options (``ResortOptions``, the ``place`` flags ``--intents`` / ``--seconds``) have
 CPU-sized defaults: 3 intents x 8 s (the paper: 10 intents x 30 s at 4K; pass
 ``--intents 10 --seconds 30``). A shorter clip sweeps the same range faster.
 """
@@ -13,6 +14,7 @@ CPU-sized defaults: 3 intents x 8 s (the paper: 10 intents x 30 s at 4K; pass
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -22,12 +24,36 @@ from rangebench.errors import RangebenchError, field_error
 from rangebench.evaluate.matching import KPT_RANGE_MIN, iou_matrix, nanmean, visible_keypoints
 from rangebench.place.motion_source import placement_intents
 from rangebench.place.plan import PLAN_HEIGHT_M, facing_camera_yaw
-from rangebench.protocols.base import CharacterRow, Job, PlacePlan, Protocol, Scored, SequenceSpan, Tracked
+from rangebench.protocols.base import (
+    CharacterRow,
+    FrameScorer,
+    Job,
+    PlacePlan,
+    Protocol,
+    Scored,
+    SequenceSpan,
+    SubjectScore,
+    Tracked,
+)
 from rangebench.runfolder import annotation_series
-from rangebench.track import central_track
-from rangebench.types import Placement, PoseDetections
+from rangebench.track import CentralTracker, central_track
+from rangebench.types import INTENTS, Placement, PoseDetections
 
 NEAR_M, FAR_M = 5.0, 65.0  # the protocol's distance span
+
+
+@dataclass(frozen=True)
+class ResortOptions:
+    """Resort's place options: ``intents`` clips, one per intent, each ``seconds`` long."""
+
+    intents: int = field(default=3, metadata={"help": "Resort: number of intent clips, one per intent (paper: 10)."})
+    seconds: float = field(default=8.0, metadata={"help": "Resort: clip length in seconds (paper: 30)."})
+
+    def __post_init__(self):
+        if not isinstance(self.intents, int) or self.intents < 1:  # the most: ``Resort.options`` (10 or 11)
+            raise field_error("resort.intents", f"expected at least 1 clip, got {self.intents}")
+        if not self.seconds > 0:
+            raise field_error("resort.seconds", f"expected > 0, got {self.seconds}")
 
 
 def subject_path(scene, n_frames: int, rng: np.random.Generator, away: bool) -> np.ndarray:
@@ -73,23 +99,23 @@ def subject_path(scene, n_frames: int, rng: np.random.Generator, away: bool) -> 
 
 
 def subject_intents(cfg, rng: np.random.Generator) -> list[str]:
-    """The clips' intents, ``cfg.resort_intents`` of them, each once, in a seeded order:
-    from the ten (and ``none`` with ``with_none``), or from those the ``--motions`` folder
-    holds (its clips then drive the subject, as in Park)."""
+    """The clips' intents, ``intents`` of them (Resort's options of ``cfg``), each once, in
+    a seeded order: from the ten (and ``none`` with ``with_none``), or from those the
+    ``--motions`` folder holds (its clips then drive the subject, as in Park)."""
     pool = placement_intents(cfg)
-    if cfg.resort_intents > len(pool):
+    want = Resort().options(cfg).intents
+    if want > len(pool):
         where = f"the motion folder {cfg.motions} holds" if cfg.motions else "there are"
         held = f"{len(pool)} intent{'' if len(pool) == 1 else 's'} ({', '.join(pool)})"
-        raise field_error("resort_intents", f"{where} {held}, {cfg.resort_intents} clips were asked for "
-                                            "(one per intent)")
-    return [pool[i] for i in rng.permutation(len(pool))[: cfg.resort_intents]]
+        raise field_error("resort.intents", f"{where} {held}, {want} clips were asked for (one per intent)")
+    return [pool[i] for i in rng.permutation(len(pool))[:want]]
 
 
 def plan_subjects(cfg, scene) -> tuple[int, int, list]:
     """``(frames per clip, sequences per clip, [(Placement, path (n, 3))])`` from the seed."""
-    n = int(round(cfg.resort_seconds * scene.fps))
+    n = int(round(Resort().options(cfg).seconds * scene.fps))
     if n > scene.n_frames:
-        raise field_error("resort_seconds", f"the scene's clip has {scene.n_frames} frames "
+        raise field_error("resort.seconds", f"the scene's clip has {scene.n_frames} frames "
                                             f"({scene.n_frames / scene.fps:g} s), {n} were asked for")
     L = cfg.sequence_length or scene.sequence_length
     per_clip = -(-n // L)
@@ -217,13 +243,22 @@ def resort_rows(track_det: dict[int, int | None], dets_by_frame: dict[int, PoseD
 
 class Resort(Protocol):
     name = "resort"
+    options_type = ResortOptions
 
     def applies_to(self, scene_config) -> bool:
         proc = getattr(scene_config, "procedural", None)
         return getattr(proc, "world", None) == "resort" or getattr(scene_config, "protocol", None) == "resort"
 
+    def options(self, cfg) -> ResortOptions:
+        """``ResortOptions`` of ``cfg``: at most one clip per intent (ten, eleven with ``none``)."""
+        opts = super().options(cfg)
+        most = len(INTENTS) + (1 if cfg.with_none else 0)
+        if opts.intents > most:
+            raise field_error("resort.intents", f"expected 1..{most}, got {opts.intents}")
+        return opts
+
     def scene_frames(self, cfg, scene_config) -> int | None:
-        return int(round(cfg.resort_seconds * scene_config.fps))
+        return int(round(self.options(cfg).seconds * scene_config.fps))
 
     def plan(self, scene, cfg, cutouts: list[dict]) -> PlacePlan:
         """One clip per intent on one global frame index, the subject walking its path."""
@@ -280,3 +315,40 @@ class Resort(Protocol):
                   "distance_m": {str(f): v for f, v in dist.items()}}
         return Scored(rows, per_char, {}, tracks)
 
+    def frame_scorer(self, run, iou_min: float) -> FrameScorer:
+        """The clip's subject followed by the central-person tracker as the frames come (one
+        tracker per clip): found where the track is alive, its live distance from the
+        tracked detection's foot (else, with ground truth, from the annotated foot)."""
+        subjects, size = subjects_by_sequence(run), (run.camera.width_px, run.camera.height_px)
+        state: dict = {"clip": None, "tracker": None}
+
+        def score(frame: int, dets: PoseDetections) -> list[SubjectScore]:
+            clip = next((c for c in run.clips if c.frame_offset <= frame < c.frame_offset + c.n_frames), None)
+            seq = next((s for s, a, b in run.sequences if a <= frame < b), None)
+            if clip is None or seq is None:
+                return []
+            if state["clip"] is not clip:
+                state["clip"], state["tracker"] = clip, CentralTracker(size)
+            j = state["tracker"].update(dets)
+            cid, intent = subjects[seq]
+            ann = _subject_annotation(run, frame, cid)
+            foot = None
+            if j is not None:
+                fx, fy = dets.foot_px()[j]
+                foot = (float(fx), float(fy))
+            elif ann is not None:
+                b = ann["bbox"]
+                fx, fy = ann.get("foot_px") or [b[0] + b[2] / 2, b[1] + b[3]]
+                foot = (float(fx), float(fy))
+            recorded = float(ann.get("distance_m", math.nan)) if ann is not None else math.nan
+            return [SubjectScore(seq, cid, intent, -1 if j is None else int(j), foot, recorded)]
+
+        return score
+
+
+def _subject_annotation(run, frame: int, character_id: int) -> dict | None:
+    """The ground-truth annotation of the subject in ``frame`` (None without one)."""
+    if run.gt is None:
+        return None
+    return next((run.gt.annotations[i] for i in run.gt.by_frame.get(frame, [])
+                 if int(run.gt.annotations[i].get("character_id", character_id)) == character_id), None)

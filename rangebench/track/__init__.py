@@ -19,6 +19,6 @@ Public API::
 from __future__ import annotations
 
 from rangebench.track.bytetrack import ByteTrackAdapter
-from rangebench.track.central import central_track
+from rangebench.track.central import CentralTracker, central_track
 
-__all__ = ["ByteTrackAdapter", "central_track"]
+__all__ = ["ByteTrackAdapter", "CentralTracker", "central_track"]

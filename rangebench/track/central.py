@@ -23,22 +23,32 @@ def central_track(dets_per_frame: list[PoseDetections], image_size: tuple[int, i
     frame without a match the search continues from the last tracked box.
     ``image_size`` is (width, height) in pixels.
     """
-    out: list[int | None] = [None] * len(dets_per_frame)
-    w, h = image_size
-    prev: np.ndarray | None = None
-    for f, dets in enumerate(dets_per_frame):
+    tracker = CentralTracker(image_size, budget_factor=budget_factor, floor_px=floor_px)
+    return [tracker.update(dets) for dets in dets_per_frame]
+
+
+class CentralTracker:
+    """``central_track`` one frame at a time (a live replay feeds it frame by frame):
+    ``update(dets)`` -> index of the tracked detection, None where the track is not alive."""
+
+    def __init__(self, image_size: tuple[int, int], *, budget_factor: float = 3.0, floor_px: float = 60.0):
+        self.w, self.h = image_size
+        self.budget_factor, self.floor_px = budget_factor, floor_px
+        self.prev: np.ndarray | None = None  # the last tracked box
+
+    def update(self, dets: PoseDetections) -> int | None:
         if len(dets) == 0:
-            continue
+            return None
         c = _centres(dets.xyxy_px)
-        if prev is None:
-            k = int(np.argmin(np.hypot(c[:, 0] - w / 2, c[:, 1] - h / 2)))
+        if self.prev is None:
+            k = int(np.argmin(np.hypot(c[:, 0] - self.w / 2, c[:, 1] - self.h / 2)))
         else:
+            prev = self.prev
             pc = _centres(prev[None])[0]
             dist = np.hypot(c[:, 0] - pc[0], c[:, 1] - pc[1])
-            budget = max(budget_factor * float(np.hypot(prev[2] - prev[0], prev[3] - prev[1])), floor_px)
+            budget = max(self.budget_factor * float(np.hypot(prev[2] - prev[0], prev[3] - prev[1])), self.floor_px)
             k = int(np.argmin(dist))
             if dist[k] > budget:
-                continue
-        out[f] = k
-        prev = dets.xyxy_px[k].copy()
-    return out
+                return None
+        self.prev = dets.xyxy_px[k].copy()
+        return k
