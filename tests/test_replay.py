@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rangebench import camera
+from rangebench import camera, protocols
 from rangebench.errors import RangebenchError
 from rangebench.replay import ReplayConfig, detection_distances, replay
 from rangebench.runio import write_json_atomic
@@ -246,7 +246,7 @@ def test_sender_cli_to_replay_receiver_matches_offline(flight_dir):
     port = _free_port()
     cfg = ReplayConfig(telemetry=f"udpin:127.0.0.1:{port}", until_s=40, idle_end_s=3.0, first_packet_timeout_s=40,
                        show_table=False)
-    th, box = _in_thread(replay, run, cfg)
+    th, box = _in_thread(replay, run, cfg, protocols.get)
     _wait_bound(port)
     r = run_cli("telemetry", "send", tlog, "--to", f"udpout:127.0.0.1:{port}", "--speed", "3", "--json", timeout=60)
     assert r.returncode == 0, r.stderr
@@ -353,7 +353,7 @@ def test_mavplayback_peer(flight_dir):
     shutil.copytree(run, out)
     cfg = ReplayConfig(telemetry=f"udpin:127.0.0.1:{port}", until_s=40, idle_end_s=3.0, first_packet_timeout_s=40,
                        show_table=False)
-    th, box = _in_thread(replay, out, cfg)
+    th, box = _in_thread(replay, out, cfg, protocols.get)
     _wait_bound(port)
     proc = subprocess.Popen([xvfb, "-a", "timeout", "30", sys.executable, str(player), "--out", f"127.0.0.1:{port}",
                              "--fgout", f"127.0.0.1:{_free_port()}", str(tlog)], cwd=d,
@@ -377,6 +377,36 @@ def test_mavplayback_peer(flight_dir):
         assert fr["tracks_m"] == pytest.approx(ref[fr["frame"]], abs=1e-9)
 
 
+def test_replay_scores_through_the_run_protocol(flight_dir, tmp_path):
+    """The same run replayed as a Resort run (no ground truth): one subject per frame, the
+    clip's central-person track, its live distance that of the tracked detection; as a
+    Park run it scores the three ground-truth characters instead."""
+    from rangebench.detect import from_coco_results
+    from rangebench.track import central_track
+
+    d, tlog, run = flight_dir
+    res_run = tmp_path / "resort"
+    shutil.copytree(run, res_run)
+    (res_run / "ground_truth.json").unlink()
+    (res_run / "replay.json").unlink(missing_ok=True)
+    man = json.loads((res_run / "manifest.json").read_text())
+    (res_run / "manifest.json").write_text(json.dumps({**man, "protocol": "resort", "intent": "come to me"}))
+    res = replay(res_run, ReplayConfig(telemetry=str(tlog), speed=50, show_table=False), protocols.get)
+    assert res["protocol"] == "resort" and res["frames"]["placed"] == 37
+    dets = from_coco_results(json.loads((run / "detections.json").read_text()))
+    track = central_track([dets.get(i) for i in range(37)], (W, H))
+    ref = offline_track_distances(run, tlog, 37)
+    for fr, j in zip(res["per_frame"], track):
+        (subject,) = fr["gt"]
+        assert subject["character_id"] == 0 and subject["intent"] == "come to me"
+        assert subject["detected"] == (j is not None)
+        tid = str(int(dets[fr["frame"]].track_id[j]))
+        assert subject["distance_m"] == pytest.approx(ref[fr["frame"]][tid], abs=1e-9)
+    assert res["metrics"]["n_gt"] == 37 and res["metrics"]["detection_rate"] == 1.0
+    park = replay(run, ReplayConfig(telemetry=str(tlog), speed=50, show_table=False), protocols.get)
+    assert park["protocol"] == "park" and {len(fr["gt"]) for fr in park["per_frame"]} == {3}
+
+
 def test_replay_bad_run_folder_one_line(flight_dir, tmp_path):
     d, tlog, run = flight_dir
     bad = tmp_path / "bad"
@@ -390,7 +420,7 @@ def test_replay_bad_run_folder_one_line(flight_dir, tmp_path):
     del cam["geo_ref"]
     (bad / "camera.json").write_text(json.dumps(cam))
     with pytest.raises(RangebenchError, match=r"camera.json: geo_ref: expected"):
-        replay(bad, ReplayConfig(telemetry=str(tlog), show_table=False))
+        replay(bad, ReplayConfig(telemetry=str(tlog), show_table=False), protocols.get)
 
 
 def test_tcp_link(tmp_path):

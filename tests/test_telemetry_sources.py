@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from rangebench import camera
+from rangebench import camera, protocols
 from rangebench.errors import RangebenchError
 from rangebench.telemetry import load_telemetry, read_tlog, write_tlog
 from rangebench.telemetry import mavlink as mv
@@ -123,16 +123,16 @@ def test_replay_keeps_its_height_through_a_no_return(tmp_path):
             out += mv.tlog_record(r.t_us, m.pack(enc))
     p.write_bytes(out)
     run = make_run(tmp_path / "run", p, n_frames=12)
-    res = replay(run, ReplayConfig(telemetry=str(p), speed=50, show_table=False))
+    res = replay(run, ReplayConfig(telemetry=str(p), speed=50, show_table=False), protocols.get)
     alts = [f["altitude_m"] for f in res["per_frame"]]
     assert alts == pytest.approx([30.0 + 0.1 * 30 * i / 12 for i in range(12)], abs=1e-5)  # the barometer's
     assert res["height"]["rangefinder"] == {"in_range": 0, "no_return": 1, "not_down": 0}
-    given = replay(run, ReplayConfig(telemetry=str(p), speed=50, show_table=False, altitude_m=50.0))
+    given = replay(run, ReplayConfig(telemetry=str(p), speed=50, show_table=False, altitude_m=50.0), protocols.get)
     assert [f["altitude_m"] for f in given["per_frame"]] == [50.0] * 12
     assert given["user_given"] == {"altitude_m": 50.0} and "user-given" in given["height"]["rule"]
     saved = json.loads((run / "replay.json").read_text())
     assert saved["user_given"] == {"altitude_m": 50.0}
-    asked = replay(run, ReplayConfig(telemetry=str(p), speed=50, show_table=False, height_source="rangefinder"))
+    asked = replay(run, ReplayConfig(telemetry=str(p), speed=50, show_table=False, height_source="rangefinder"), protocols.get)
     assert [f["altitude_m"] for f in asked["per_frame"]] == alts  # nothing in range: the barometer, said so
     assert asked["height"]["rule"].endswith("(no reading in range came: the barometric height was used)")
     ref = camera.GeoReference(47.0, 8.0)

@@ -75,6 +75,7 @@ def register(app: typer.Typer) -> None:
     ):
         """Replay a run's frames in step with live MAVLink: live pose, live distances, rolling
         detection rate by distance; writes replay.json."""
+        from rangebench import protocols
         from rangebench.commands.eval_ import tiling_config
         from rangebench.replay import ReplayConfig, replay
         from rangebench.runio import latest_run
@@ -91,4 +92,4 @@ def register(app: typer.Typer) -> None:
                            rerun=rerun, rerun_path=rerun_path, baud=baud,
                            tiling=tiling_config(tiling, adaptive_goal, max_range_m), altitude_m=altitude_m,
                            pitch_deg=pitch_deg, height_source=height_source)
-        emit(replay(run_dir, cfg), as_json, _print)
+        emit(replay(run_dir, cfg, protocols.get), as_json, _print)

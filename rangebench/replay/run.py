@@ -7,10 +7,11 @@ distances with ``rangebench.camera``.
 For every frame of the run, once the telemetry has passed the frame's time, the camera
 pose comes from the incoming stream (interpolated exactly as ``poses_for_frames`` does
 offline), each detection's foot point is cast onto the ground with it and the live
-distance recorded; ground-truth characters (when the run has them) are matched to the
-detections (IoU >= 0.3) and binned by their live distance into a rolling
-detection-rate table. Frames inside a telemetry gap longer than 1 s, before the first
-or after the last position, are counted but not placed.
+distance recorded; the run's protocol scores the frame's subjects (``frame_scorer``:
+Park matches every ground-truth character to the detections, IoU >= 0.3; Resort follows
+the clip's subject with the central-person tracker) and each is binned by its live
+distance into a rolling detection-rate table. Frames inside a telemetry gap longer than
+1 s, before the first or after the last position, are counted but not placed.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -28,7 +30,8 @@ from rangebench import camera, progress
 from rangebench import runfolder as rf
 from rangebench.binning import assign_bins, bin_label, parse_bins
 from rangebench.errors import RangebenchError, field_error
-from rangebench.evaluate.matching import IOU_MATCH, match_frame, visible_keypoints
+from rangebench.evaluate.matching import IOU_MATCH, visible_keypoints
+from rangebench.protocols.base import FrameScorer, Protocol, SubjectScore
 from rangebench.telemetry.live import LOST_AFTER_S, STALE_AFTER_S, LiveFeed, open_source
 from rangebench.telemetry.log import GAP_S, SNAP_S, check_user_values, interpolate, user_sample
 from rangebench.telemetry.streams import check_height_source
@@ -115,6 +118,7 @@ class _Run:
     fps: float
     clips: list = field(default_factory=list)
     intent_pred: dict = field(default_factory=dict)  # (sequence, character_id) -> predicted intent (metrics.json)
+    folder: rf.RunFolder | None = None  # the run folder as loaded (what the protocol scores from)
 
 
 def load_replay_run(run_dir: str | Path) -> _Run:
@@ -129,7 +133,7 @@ def load_replay_run(run_dir: str | Path) -> _Run:
     for r in rf.read_metrics_rows(path):  # eval's per-character rows carry the intent prediction
         if r.get("intent_pred"):
             intent_pred[(int(r.get("sequence", 0)), int(r.get("character_id", -1)))] = r["intent_pred"]
-    return _Run(path, run.camera, ref, t_s, run.poses, dets, run.gt, run.fps, run.clips, intent_pred)
+    return _Run(path, run.camera, ref, t_s, run.poses, dets, run.gt, run.fps, run.clips, intent_pred, run)
 
 
 def _frame_state(feed: LiveFeed, t: float, flush: bool):
@@ -171,8 +175,8 @@ def _table(bins: _Bins, feed: LiveFeed, placed: int, total: int):
 class _Replay:
     """State of one replay: the run, the live feed, the rolling bins and what was placed."""
 
-    def __init__(self, run: _Run, cfg: ReplayConfig, feed: LiveFeed, rec):
-        self.run, self.cfg, self.feed, self.rec = run, cfg, feed, rec
+    def __init__(self, run: _Run, cfg: ReplayConfig, feed: LiveFeed, rec, scorer: FrameScorer):
+        self.run, self.cfg, self.feed, self.rec, self.scorer = run, cfg, feed, rec, scorer
         self.bins = _Bins(parse_bins(cfg.bins))
         self.per_frame: list[dict] = []
         self.track_d: dict[int, list[float]] = {}
@@ -206,28 +210,8 @@ class _Replay:
                 self.track_d.setdefault(tid, []).append(float(d[j]))
         row = {"frame": i, "t_s": float(run.t_s[i]), "telemetry_t_s": t_tel, "altitude_m": float(pose.position_m[2]),
                "detections_m": [float(v) for v in d], "tracks_m": tracks}
-        gt = None
-        if run.gt is not None:
-            idx, xyxy, kxy, vis = run.gt.frame_arrays(i)
-            det_for, _ = match_frame(xyxy, dets.xyxy_px, IOU_MATCH)
-            anns = [run.gt.annotations[k] for k in idx]
-            feet = np.array([a_.get("foot_px", [(b[0] + b[2]) / 2, b[3]]) for a_, b in zip(anns, xyxy)],
-                            float).reshape(-1, 2)
-            gd = camera.pixel_to_ground(run.cam, pose, feet).slant_range_m if len(feet) else np.zeros(0)
-            row["gt"] = []
-            for j, a_ in enumerate(anns):
-                hit = int(det_for[j]) >= 0
-                self.bins.add(float(gd[j]), hit, float(nk[det_for[j]]) if hit else 0.0)
-                if "distance_m" in a_ and np.isfinite(gd[j]):
-                    self.live_vs_recorded.append(float(gd[j]) - float(a_["distance_m"]))
-                pred = run.intent_pred.get((int(a_.get("sequence", 0)), int(a_.get("character_id", -1))))
-                row["gt"].append({"character_id": a_.get("character_id"), "distance_m": float(gd[j]),
-                                  "detected": hit, "visible_kpts": int(nk[det_for[j]]) if hit else 0,
-                                  "intent": a_.get("intent"), "intent_pred": pred})
-            labels = [f"c{g_['character_id']} {g_['intent'] or ''}"
-                      + (f" -> {g_['intent_pred']}" if g_["intent_pred"] else "") + f" {g_['distance_m']:.1f} m"
-                      for g_ in row["gt"]]
-            gt = (xyxy, kxy, vis, labels, feet)
+        row["gt"] = [self._score(s, pose, nk) for s in self.scorer(i, dets)]
+        gt = self._ground_truth(i, pose) if run.gt is not None and self.rec is not None else None
         self.per_frame.append(row)
         self.counts["placed"] += 1
         if self.rec is not None:
@@ -236,6 +220,33 @@ class _Replay:
                 from rangebench.viz.eval_recording import log_adaptive_layout
 
                 log_adaptive_layout(self.rec, i, layout, run.cam.width_px)
+
+    def _score(self, s: SubjectScore, pose, nk: np.ndarray) -> dict:
+        """One scored subject of the frame into the bins; its ``per_frame`` entry."""
+        live = math.nan
+        if s.foot_px is not None:
+            live = float(camera.pixel_to_ground(self.run.cam, pose, np.array([s.foot_px], float)).slant_range_m[0])
+        hit = s.det_idx >= 0
+        self.bins.add(live, hit, float(nk[s.det_idx]) if hit else 0.0)
+        if math.isfinite(s.recorded_distance_m) and math.isfinite(live):
+            self.live_vs_recorded.append(live - s.recorded_distance_m)
+        return {"character_id": s.character_id, "distance_m": live, "detected": hit,
+                "visible_kpts": int(nk[s.det_idx]) if hit else 0, "intent": s.intent,
+                "intent_pred": self.run.intent_pred.get((s.sequence, s.character_id))}
+
+    def _ground_truth(self, i: int, pose):
+        """The frame's ground truth for the recording: boxes, keypoints, labels with the live distance."""
+        idx, xyxy, kxy, vis = self.run.gt.frame_arrays(i)
+        anns = [self.run.gt.annotations[k] for k in idx]
+        feet = np.array([a_.get("foot_px", [(b[0] + b[2]) / 2, b[3]]) for a_, b in zip(anns, xyxy)],
+                        float).reshape(-1, 2)
+        gd = camera.pixel_to_ground(self.run.cam, pose, feet).slant_range_m if len(feet) else np.zeros(0)
+        labels = []
+        for a_, g in zip(anns, gd):
+            pred = self.run.intent_pred.get((int(a_.get("sequence", 0)), int(a_.get("character_id", -1))))
+            labels.append(f"c{a_.get('character_id')} {a_.get('intent') or ''}" + (f" -> {pred}" if pred else "")
+                          + f" {float(g):.1f} m")
+        return xyxy, kxy, vis, labels, feet
 
     def _log(self, i, pose, dets, d, gt, row) -> None:
         from rangebench.viz.recording import DET
@@ -246,9 +257,9 @@ class _Replay:
         if gt is not None:
             xyxy, kxy, vis, labels, feet = gt
             rec.log_ground_truth(i, xyxy, kxy, vis, labels, feet)
-            if row["gt"]:
-                rec.log_scalar("frame/live_detected_fraction", float(np.mean([g["detected"] for g in row["gt"]])),
-                               frame=i)
+        if row["gt"]:
+            rec.log_scalar("frame/live_detected_fraction", float(np.mean([g["detected"] for g in row["gt"]])),
+                           frame=i)
         rec.log_scalar("frame/live_altitude_m", float(pose.position_m[2]), frame=i)
 
     def skip(self, kind: str) -> None:
@@ -277,10 +288,14 @@ def _live_sweeper(run: _Run, tiling):
     return LiveSweeper(det, [(c.path, c.frame_offset, c.n_frames) for c in run.clips], tiler, tile_cfg)
 
 
-def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
+def replay(run_dir: str | Path, cfg: ReplayConfig, protocol: Protocol | Callable[[str], Protocol]) -> dict:
     """Replay a run against a telemetry source; writes ``replay.json`` into the run and
-    returns its content. Ctrl-C ends the replay early and still writes the result."""
+    returns its content. Ctrl-C ends the replay early and still writes the result.
+    ``protocol``: the run's protocol, or the lookup by name (``rangebench.protocols.get``,
+    which the caller hands in) of the one its manifest names; it scores each frame."""
     run = load_replay_run(run_dir)
+    proto = protocol if isinstance(protocol, Protocol) else protocol(run.folder.protocol)
+    scorer = proto.frame_scorer(run.folder, IOU_MATCH)
     check_user_values(cfg.telemetry, altitude_m=cfg.altitude_m, pitch_deg=cfg.pitch_deg)
     check_height_source(cfg.height_source)
     source = open_source(cfg.telemetry, speed=cfg.speed, baud=cfg.baud)
@@ -291,7 +306,7 @@ def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
     except BaseException:
         source.close()
         raise
-    rp = _Replay(run, cfg, feed, rec)
+    rp = _Replay(run, cfg, feed, rec, scorer)
     n = len(run.t_s)
     start = time.monotonic()
     end_reason = "all frames replayed"
@@ -342,7 +357,7 @@ def replay(run_dir: str | Path, cfg: ReplayConfig) -> dict:
         source.close()
     rp.counts["not_reached"] = n - i
     feed.link.update(time.monotonic(), False, feed.latest_t_s)
-    result = _result(rp, source, time.monotonic() - start, end_reason)
+    result = {"protocol": proto.name, **_result(rp, source, time.monotonic() - start, end_reason)}
     if rec is not None:
         _finish_rerun(rec, rp.bins, result)
         result["rerun"] = str(rec.path) if rec.path is not None else "spawn"
