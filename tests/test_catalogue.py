@@ -523,8 +523,9 @@ def test_resumed_adaptive_eval_describes_every_frame_in_its_tiling_summary(tmp_p
     ``tiling`` counts all 6 evaluated frames (it said 4, the resumed units only) and
     equals an undisturbed eval's, first layout (frame 0) included."""
     from rangebench.detect import DetectorConfig, TileConfig
+    from rangebench.detect import run_sweep as shard
     from rangebench.detect.adaptive import AdaptiveConfig
-    from rangebench.evaluate import pipeline, shard
+    from rangebench.evaluate import pipeline
 
     monkeypatch.setattr(shard, "SWEEP_UNIT_FRAMES", 2)
     build_run(tmp_path / "ref", n_frames=6)

@@ -58,7 +58,8 @@ def _fresh(reference, tmp_path, name="run") -> Path:
 def test_killed_after_a_unit_resumes_with_the_same_bytes(reference, tmp_path, monkeypatch):
     """A serial eval is killed right after its first unit of frames reached the disk; the
     rerun sweeps only the other units and writes the bytes of an undisturbed eval."""
-    from rangebench.evaluate import pipeline, shard
+    from rangebench.detect import run_sweep as shard
+    from rangebench.evaluate import pipeline
 
     monkeypatch.setattr(shard, "SWEEP_UNIT_FRAMES", 2)
     run = _fresh(reference, tmp_path)

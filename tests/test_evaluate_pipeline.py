@@ -88,7 +88,7 @@ def test_cache_is_rejected_when_key_or_file_changes(resort_run, tmp_path):
     shutil.copytree(resort_run[0], run)
     facts = resort_run[1]
     _store(run, {f: _det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]) for f in range(8)})
-    from rangebench.evaluate.pipeline import _cached_detections
+    from rangebench.detect.run_sweep import cached_detections as _cached_detections
 
     r = load_run(run)
     frames = list(range(8))
@@ -191,3 +191,15 @@ def test_bad_options():
         run_eval(EvalOptions(run=Path("/nonexistent/run"), rerun=False, progress=False), protocols.get)
     with pytest.raises(RangebenchError, match="bins: "):
         run_eval(EvalOptions(run=Path("/nonexistent/run"), bins="ten", rerun=False, progress=False), protocols.get)
+
+
+def test_intent_annotation_says_why_it_did_not_run():
+    """``intent.annotate`` (eval's intent stage) leaves the rows alone and says why when
+    it is off or the frames are strided."""
+    from rangebench.intent.annotate import annotate
+
+    rows = [{"sequence": 0, "character_id": 1, "intent": "go away"}]
+    assert annotate(rows, {}, {}, enabled=False) == ("intent disabled (--no-intent)", None)
+    assert annotate(rows, {}, {}, stride=2) == ("intent needs every frame (60-frame windows); skipped at --stride 2",
+                                                None)
+    assert rows == [{"sequence": 0, "character_id": 1, "intent": "go away"}]

@@ -56,7 +56,7 @@ def test_sequence_intent_applies_the_rule_per_window(shipped, case):
 
 def test_eval_rows_abstain_and_the_summary_counts_it(shipped):
     from rangebench.evaluate.metrics import bin_table, intent_coverage_line
-    from rangebench.evaluate.pipeline import _apply_intent
+    from rangebench.intent.annotate import apply_intent
 
     rows, frames, dets = [], {}, {}
     for cid, (intent, seed) in enumerate(CASES):
@@ -69,7 +69,7 @@ def test_eval_rows_abstain_and_the_summary_counts_it(shipped):
                      "distance_m": 19.0, "detection_rate": 1.0, "visible_keypoints": 17.0, "n_frames": 90,
                      "oks": math.nan, "intent_pred": None, "intent_abstained": False, "c10": math.nan,
                      "n_intent_windows": 0})
-    _apply_intent(rows, shipped, sequence_intent, frames, dets)
+    apply_intent(rows, shipped, sequence_intent, frames, dets)
     assert [r["intent_pred"] for r in rows] == ["enthusiastic", None, "go away"]
     assert [r["intent_abstained"] for r in rows] == [False, True, False]
     assert [r["intent_pred_all_windows"] for r in rows] == ["enthusiastic", "none", "go away"]

@@ -148,8 +148,9 @@ def pose_foot_v(cam, pose, distance_m):
 
 def test_intent_scoring_skips_static_cutouts():
     from rangebench.evaluate.metrics import bin_table
-    from rangebench.evaluate.pipeline import _apply_intent, _static_footnote
+    from rangebench.evaluate.pipeline import _static_footnote
     from rangebench.intent import load_classifier, sequence_intent
+    from rangebench.intent.annotate import apply_intent
     from rangebench.types import STATIC_NOTE
 
     T = 90
@@ -167,7 +168,7 @@ def test_intent_scoring_skips_static_cutouts():
          "intent_pred": None, "c10": math.nan, "n_intent_windows": 0},
     ]
     frames = {(0, 0): (list(range(T)), [0] * T), (0, 1): (list(range(T)), [0] * T)}
-    _apply_intent(rows, load_classifier(None), sequence_intent, frames, dets)
+    apply_intent(rows, load_classifier(None), sequence_intent, frames, dets)
     # a standing, barely moving skeleton: the shipped model reads it as not signalling
     # (none) but under its abstain rule's top-probability floor, so the row abstains
     assert rows[0]["intent_pred_all_windows"] == "none" and rows[0]["n_intent_windows"] > 0

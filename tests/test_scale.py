@@ -218,7 +218,7 @@ def test_eval_device_cuda_without_a_gpu_is_one_line_before_any_work(tmp_path):
 
 def test_a_worker_asked_for_a_gpu_without_one_fails_the_unit_with_one_line(monkeypatch):
     from rangebench.detect import DetectorConfig
-    from rangebench.evaluate.shard import worker_detector_device
+    from rangebench.detect.run_sweep import worker_detector_device
 
     assert worker_detector_device(DetectorConfig()) == DetectorConfig()
     if not _no_cuda():

@@ -6,8 +6,6 @@ Outputs (``docs/run-folder.md``): ``detections.json``, ``tracks.json``, ``metric
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
 import math
 import shutil
@@ -22,6 +20,12 @@ import numpy as np
 from rangebench import progress, runio
 from rangebench import runfolder as rf
 from rangebench.binning import parse_bins
+from rangebench.detect.run_sweep import (  # noqa: F401  (detector_key, store_detections: re-exported)
+    detector_key,
+    plain,
+    run_detections,
+    store_detections,
+)
 from rangebench.errors import RangebenchError, field_error, file_error
 from rangebench.evaluate.coco import oks_ap
 from rangebench.evaluate.matching import IOU_MATCH
@@ -34,6 +38,7 @@ from rangebench.evaluate.metrics import (
     range_text,
 )
 from rangebench.evaluate.tile_fit import swept_tiles, with_fits_in_tile
+from rangebench.intent.annotate import annotate
 from rangebench.protocols.base import Protocol, Scored, Tracked  # noqa: F401  (the contract's types, re-exported)
 from rangebench.protocols.catalog import names as protocol_names
 from rangebench.runfolder import (
@@ -46,7 +51,7 @@ from rangebench.runfolder import (
     to_coco_results,
 )
 from rangebench.runfolder.commit import commit, new_staging
-from rangebench.types import STATIC_NOTE, PoseDetections
+from rangebench.types import PoseDetections
 
 log = logging.getLogger(__name__)
 
@@ -99,152 +104,6 @@ def detections_from_coco(results: list[dict], frames) -> dict[int, PoseDetection
     for f in frames:
         out.setdefault(int(f), PoseDetections.empty())
     return out
-
-
-def detector_key(det_cfg, tile_cfg, stride: int, run: RunFolder, tiling=None) -> dict:
-    """What the detections depend on; a cached ``detections.json`` is reused only when
-    all of it is equal (the weights by content hash; ``tiling`` only when adaptive, so
-    that runs evaluated before adaptive tiling existed keep their cached detections)."""
-    from rangebench.detect.backend import resolve_model
-
-    weights = resolve_model(det_cfg.model)
-    sha = runio.file_sha256(weights) if weights.is_file() else "dir:" + hashlib.sha256(
-        b"".join(p.read_bytes() for p in sorted(weights.glob("*")) if p.is_file())).hexdigest()
-    detector = {k: v for k, v in asdict(det_cfg).items() if k != "trust_model_code"}  # not what detections depend on
-    key = {"model": str(weights), "model_sha256": sha, "detector": detector, "tiles": asdict(tile_cfg),
-           "stride": int(stride), "n_frames": run.n_frames,
-           "videos": [{"file": c.path.name, "size": c.path.stat().st_size} for c in run.clips]}
-    if tiling is not None:
-        key["tiling"] = {"adaptive": asdict(tiling)}
-    return key
-
-
-def store_detections(run_dir: Path, results: list[dict], key: dict, tracker: str) -> None:
-    """Write ``detections.json`` and, at once, the cache key with the file's hash into
-    ``eval_manifest.json``, so that a crash later in the eval can never pair these
-    detections with another key (a later eval reuses them only on an equal key)."""
-    sha = rf.write_detections(run_dir, results)
-    rf.write_eval_manifest(run_dir, {"detections_cache": {"key": key, "sha256": sha}, "tracker": tracker,
-                                     "complete": False})
-
-
-def _cached_detections(run: RunFolder, key: dict, frames) -> dict[int, PoseDetections] | None:
-    det_path, man_path = run.path / DETECTIONS, run.path / EVAL_MANIFEST
-    if not det_path.exists() or not man_path.exists():
-        return None
-    try:
-        man = read_json(man_path, "eval manifest")
-        cache = man.get("detections_cache", {})
-        if cache.get("key") != _plain(key) or cache.get("sha256") != runio.file_sha256(det_path):
-            return None
-        dets = rf.read_detections(det_path)
-        for f in frames:
-            dets.setdefault(int(f), PoseDetections.empty())
-        return dets
-    except (RangebenchError, KeyError, TypeError, ValueError) as e:
-        log.warning("ignoring the detections cache: %s", e)
-        return None
-
-
-def _file_detections(path: Path, run: RunFolder, frames: list[int]) -> dict[int, PoseDetections]:
-    """The detections of a COCO results file for the evaluated ``frames`` (every one gets
-    an entry); a frame id outside the run is one error naming the file."""
-    dets = rf.read_detections(Path(path))
-    outside = sorted(f for f in dets if not 0 <= f < run.n_frames)
-    if outside:
-        raise file_error(path, f"holds detections of frame {outside[0]}, but the run has {run.n_frames} frames")
-    keep = set(frames)
-    out = {f: d for f, d in dets.items() if f in keep}
-    for f in frames:
-        out.setdefault(int(f), PoseDetections.empty())
-    return out
-
-
-def file_source(path: Path, run: RunFolder, stride: int) -> dict:
-    """The cache key and ``detections_source`` of detections read from a file: the file and
-    its content hash, so a later eval with a detector never takes them for its own sweep."""
-    return {"detections_file": str(path), "sha256": runio.file_sha256(path), "stride": int(stride),
-            "n_frames": run.n_frames}
-
-
-def _tiler(run: RunFolder, det_cfg, tile_cfg, tiling):
-    """The adaptive tiler of a run (layouts from its camera and poses), or None."""
-    if tiling is None:
-        return None
-    from rangebench.detect.adaptive import tiler_for
-    from rangebench.detect.backend import resolve_model
-
-    return tiler_for(resolve_model(det_cfg.model), det_cfg.imgsz, run.camera, run.poses, tiling, tile_cfg,
-                     warn=progress.message)
-
-
-# ----------------------------------------------------------------------------- intent
-
-def _load_intent(opts: EvalOptions):
-    """(classifier, sequence_intent, note); classifier None when unavailable."""
-    if not opts.intent:
-        return None, None, "intent disabled (--no-intent)"
-    if opts.stride > 1:
-        return None, None, f"intent needs every frame (60-frame windows); skipped at --stride {opts.stride}"
-    try:
-        from rangebench.intent import load_classifier, sequence_intent
-    except ImportError:
-        return None, None, "no intent model (rangebench.intent not available)"
-    try:
-        return load_classifier(opts.intent_model), sequence_intent, "ok"
-    except RangebenchError:
-        if opts.intent_model:
-            raise
-        return None, None, "no intent model (no shipped checkpoint)"
-
-
-def _describe_classifier(clf) -> dict | None:
-    """What ``metrics.json``, the figure and the table say about the intent classifier."""
-    if clf is None:
-        return None
-    from rangebench.intent.classifier import classifier_caption
-
-    d = clf.describe()
-    return {**d, "caption": classifier_caption(d)}
-
-
-def _apply_intent(rows: list[dict], clf, seq_intent, series_frames: dict[tuple[int, int], tuple[list[int], list]],
-                  dets_by_frame, show_progress: bool = False) -> None:
-    """Fill the intent columns of each row (``_fill_intent``) from its per-frame detections; a static
-    cutout (one photo, no motion, no intent) is skipped and says so in ``intent_note``."""
-    with progress.task("intent", len(rows), unit="characters", enabled=show_progress) as bar:
-        for r in rows:
-            bar.advance()
-            _row_intent(r, clf, seq_intent, series_frames, dets_by_frame)
-
-
-def _row_intent(r: dict, clf, seq_intent, series_frames, dets_by_frame) -> None:
-    if r.get("static") or r.get("intent") is None:  # one photo: no motion, no intent
-        r["intent_note"] = STATIC_NOTE if r.get("static") else "no intent label"
-        return
-    key = (r["sequence"], r["character_id"])
-    if key in series_frames:
-        fs, det_idx = series_frames[key]
-        T = len(fs)
-        xy, conf, present = np.zeros((T, 17, 2)), np.zeros((T, 17)), np.zeros(T, bool)
-        for t, (f, j) in enumerate(zip(fs, det_idx)):
-            if j is not None and j >= 0:
-                d = dets_by_frame[f]
-                xy[t], conf[t], present[t] = d.kpt_xy_px[j], d.kpt_conf[j], True
-        _fill_intent(r, seq_intent(clf, xy, conf, present))
-
-
-def _fill_intent(r: dict, res: dict) -> None:
-    """A row's intent columns from ``sequence_intent``: ``intent_pred`` is the vote of the
-    windows the classifier's abstain rule answers (None when it answers none of them:
-    ``intent_abstained`` True); ``intent_pred_all_windows`` the vote of every window, as
-    if the rule were off; ``c10`` the mean over every window."""
-    r["intent_pred"] = res.get("intent_answered", res.get("intent"))
-    r["intent_abstained"] = bool(res.get("abstained", False))
-    r["intent_pred_all_windows"] = res.get("intent")
-    r["c10"] = math.nan if res.get("c10") is None else float(res["c10"])
-    r["n_intent_windows"] = int(res.get("n_windows", 0))
-    r["n_intent_windows_answered"] = r["n_intent_windows"] - int(res.get("n_abstained", 0))
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -369,7 +228,12 @@ def _run_eval(opts: EvalOptions, lookup: Protocol | Callable[[str], Protocol]) -
     protocol.check_run(run)
     frames = list(range(0, run.n_frames, int(opts.stride)))
     clock.lap("load_s")
-    key, dets, source, scale, tiler = _detections(run, opts, det_cfg, tile_cfg, frames, clock)
+    key, dets, source, scale, tiler = run_detections(
+        run, det_cfg, tile_cfg, frames, stride=int(opts.stride), tiling=opts.tiling,
+        detections_file=opts.detections_file, reuse=opts.reuse_detections, workers=opts.workers,
+        show_progress=opts.progress)
+    if source["kind"] == "sweep":
+        clock.lap("sweep_s")
     cached = source["kind"] != "sweep"
     tracked = protocol.track(run, dets, int(opts.stride), cached)
     clock.lap("track_s")
@@ -401,7 +265,7 @@ def _run_eval(opts: EvalOptions, lookup: Protocol | Callable[[str], Protocol]) -
                    tiler)
     _write_manifest(out, opts, key, tracker, intent_note, cached, det_cfg, tile_cfg, result, scale)
     commit(run.path, out, EVAL_MANIFEST)
-    from rangebench.evaluate.shard import clear_units
+    from rangebench.detect.run_sweep import clear_units
 
     clear_units(run.path)  # the sweep's unit files, kept until the committed detections.json holds them
     return result
@@ -416,51 +280,11 @@ def _manifest_protocol(run: RunFolder) -> str:
     return run.protocol
 
 
-def _detections(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], clock):
-    """(cache key, detections, source, per-unit timings or None, adaptive tiler or None):
-    from ``opts.detections_file``, the run's cache (same key) or a sweep. ``source``:
-    ``{"kind": "sweep" | "cache"}`` or ``{"kind": "file", "file", "sha256"}``."""
-    if opts.detections_file is not None:
-        key = file_source(Path(opts.detections_file), run, int(opts.stride))
-        source = {"kind": "file", "file": key["detections_file"], "sha256": key["sha256"]}
-        return key, _file_detections(Path(opts.detections_file), run, frames), source, None, None
-    key = detector_key(det_cfg, tile_cfg, int(opts.stride), run, opts.tiling)
-    tiler = _tiler(run, det_cfg, tile_cfg, opts.tiling)
-    dets = _cached_detections(run, key, frames) if opts.reuse_detections else None
-    if dets is not None:
-        return key, dets, {"kind": "cache"}, None, tiler
-    dets, scale = _sweep_frames(run, opts, det_cfg, tile_cfg, frames, key, tiler)
-    clock.lap("sweep_s")
-    return key, dets, {"kind": "sweep"}, scale, tiler
-
-
 def _file_provenance(source: dict) -> dict:
     """What metrics.json says ran when no detector ran: the detections' file."""
     name = Path(source["file"]).name
     return {"model": f"{name} (given detections)", "backend": "given", "precision": "given",
             "precision_note": f"no detector ran: detections read from {name} (sha256 {source['sha256'][:16]})"}
-
-
-def _sweep_frames(run: RunFolder, opts: EvalOptions, det_cfg, tile_cfg, frames: list[int], key: dict, tiler=None):
-    """The tiled sweep of the evaluated frames (``tiler``: adaptive layouts), on parallel
-    workers when given (``evaluate.shard``; each lays out its own frames), serially in
-    the same unit files (a killed eval resumes); returns (detections, per-unit timings
-    or None)."""
-    from rangebench.evaluate.shard import cached_detector, sweep_serial, sweep_sharded
-
-    exported = None
-    if det_cfg.precision == "int8":  # quantised once, on all the run's clips (detect.int8)
-        from rangebench.detect.int8 import int8_model
-
-        exported = str(int8_model(det_cfg, [c.path for c in run.clips], tile_cfg)[0])
-    if opts.workers is not None and opts.workers.parallel:
-        from dataclasses import replace
-
-        # a model that does not load is one line before any unit runs (on the CPU: the GPUs may be the cluster's)
-        cached_detector(replace(det_cfg, device="cpu"), exported)
-        return sweep_sharded(run, det_cfg, tile_cfg, frames, key, opts.workers, opts.progress, opts.tiling)
-    cached_detector(det_cfg, exported)
-    return sweep_serial(run, det_cfg, tile_cfg, frames, key, opts.progress, tiler), None
 
 
 class _Clock:
@@ -500,12 +324,10 @@ def _store(run: RunFolder, out: Path, tracked: Tracked, key: dict, frames: list[
 
 
 def _intent(opts: EvalOptions, scored: Scored, dets_by_frame) -> tuple[str, dict | None]:
-    """Fill the rows' intent predictions when a classifier is available; returns the note
-    and what the outputs say about the classifier."""
-    clf, seq_intent, note = _load_intent(opts)
-    if clf is not None:
-        _apply_intent(scored.rows, clf, seq_intent, scored.per_char, dets_by_frame, opts.progress)
-    return note, _describe_classifier(clf)
+    """Fill the rows' intent predictions when a classifier is available
+    (``intent.annotate``); returns the note and what the outputs say about the classifier."""
+    return annotate(scored.rows, scored.per_char, dets_by_frame, enabled=opts.intent, model=opts.intent_model,
+                    stride=int(opts.stride), show_progress=opts.progress)
 
 
 def _intent_caption(result: dict) -> str | None:
@@ -605,7 +427,5 @@ def _tiling_summary(tiler, frames: list[int]) -> dict:
     return dict(tiler.summary(), mode="adaptive")
 
 
-def _plain(obj):
-    """JSON-plain copy (NaN -> None, numpy -> Python), as the outputs hold it."""
-    return json.loads(runio.to_json(obj))
+_plain = plain  # JSON-plain copy (NaN -> None, numpy -> Python), as the outputs hold it
 

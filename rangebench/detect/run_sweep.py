@@ -1,5 +1,10 @@
-"""The sweep of ``eval`` as units of work (``rangebench.schedule``): frame ranges of each
-clip, each swept by a worker with its own detector into ``<run>/.sweep/<key>/``; the
+"""The detections ``eval`` evaluates: from a given COCO results file, from the run's
+cache (``detections.json`` with its key in ``eval_manifest.json``, reused on an equal
+key), or from a sweep of the run's clips, INT8-quantised once when asked
+(``run_detections``).
+
+The sweep runs as units of work (``rangebench.schedule``): frame ranges of each clip,
+each swept by a worker with its own detector into ``<run>/.sweep/<key>/``; the
 detections are merged here in frame order, so tracking, matching and every output are
 those of a serial sweep.
 
@@ -11,15 +16,22 @@ threads), so the number of workers never changes the detections."""
 from __future__ import annotations
 
 import hashlib
+import json
+import logging
 import shutil
 import time
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
-from rangebench import runio
+from rangebench import progress, runio
+from rangebench import runfolder as rf
+from rangebench.errors import RangebenchError, file_error
+from rangebench.runfolder import DETECTIONS, EVAL_MANIFEST, read_json
 from rangebench.types import PoseDetections
+
+log = logging.getLogger(__name__)
 
 SWEEP_UNIT_FRAMES = 20  # evaluated frames per unit (~1 min of a 4K tiled sweep on one core)
 SWEEP_DIR = ".sweep"
@@ -163,7 +175,6 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
     """Sweep ``frames`` of ``run`` on ``workers`` (``tiling``: adaptive layouts, each
     worker laying out its own frames); returns (detections by frame, the manifest's
     scale-out record: workers, per-unit timings, units reused)."""
-    from rangebench import progress
     from rangebench.schedule import run_units
 
     unit_dir = _key_dir(run.path, key)
@@ -247,3 +258,126 @@ def sweep_serial(run, det_cfg, tile_cfg, frames: list[int], key: dict, show_prog
 def clear_units(run_path: Path) -> None:
     """Remove the unit files once ``detections.json`` holds them."""
     shutil.rmtree(Path(run_path) / SWEEP_DIR, ignore_errors=True)
+
+
+# ----------------------------------------------------------------------------- cache, file, dispatch
+
+def plain(obj):
+    """JSON-plain copy (NaN -> None, numpy -> Python), as the outputs hold it."""
+    return json.loads(runio.to_json(obj))
+
+
+def detector_key(det_cfg, tile_cfg, stride: int, run, tiling=None) -> dict:
+    """What the detections depend on; a cached ``detections.json`` is reused only when
+    all of it is equal (the weights by content hash; ``tiling`` only when adaptive, so
+    that runs evaluated before adaptive tiling existed keep their cached detections)."""
+    from rangebench.detect.backend import resolve_model
+
+    weights = resolve_model(det_cfg.model)
+    sha = runio.file_sha256(weights) if weights.is_file() else "dir:" + hashlib.sha256(
+        b"".join(p.read_bytes() for p in sorted(weights.glob("*")) if p.is_file())).hexdigest()
+    detector = {k: v for k, v in asdict(det_cfg).items() if k != "trust_model_code"}  # not what detections depend on
+    key = {"model": str(weights), "model_sha256": sha, "detector": detector, "tiles": asdict(tile_cfg),
+           "stride": int(stride), "n_frames": run.n_frames,
+           "videos": [{"file": c.path.name, "size": c.path.stat().st_size} for c in run.clips]}
+    if tiling is not None:
+        key["tiling"] = {"adaptive": asdict(tiling)}
+    return key
+
+
+def store_detections(run_dir: Path, results: list[dict], key: dict, tracker: str) -> None:
+    """Write ``detections.json`` and, at once, the cache key with the file's hash into
+    ``eval_manifest.json``, so that a crash later in the eval can never pair these
+    detections with another key (a later eval reuses them only on an equal key)."""
+    sha = rf.write_detections(run_dir, results)
+    rf.write_eval_manifest(run_dir, {"detections_cache": {"key": key, "sha256": sha}, "tracker": tracker,
+                                     "complete": False})
+
+
+def cached_detections(run, key: dict, frames) -> dict[int, PoseDetections] | None:
+    det_path, man_path = run.path / DETECTIONS, run.path / EVAL_MANIFEST
+    if not det_path.exists() or not man_path.exists():
+        return None
+    try:
+        man = read_json(man_path, "eval manifest")
+        cache = man.get("detections_cache", {})
+        if cache.get("key") != plain(key) or cache.get("sha256") != runio.file_sha256(det_path):
+            return None
+        dets = rf.read_detections(det_path)
+        for f in frames:
+            dets.setdefault(int(f), PoseDetections.empty())
+        return dets
+    except (RangebenchError, KeyError, TypeError, ValueError) as e:
+        log.warning("ignoring the detections cache: %s", e)
+        return None
+
+
+def file_detections(path: Path, run, frames: list[int]) -> dict[int, PoseDetections]:
+    """The detections of a COCO results file for the evaluated ``frames`` (every one gets
+    an entry); a frame id outside the run is one error naming the file."""
+    dets = rf.read_detections(Path(path))
+    outside = sorted(f for f in dets if not 0 <= f < run.n_frames)
+    if outside:
+        raise file_error(path, f"holds detections of frame {outside[0]}, but the run has {run.n_frames} frames")
+    keep = set(frames)
+    out = {f: d for f, d in dets.items() if f in keep}
+    for f in frames:
+        out.setdefault(int(f), PoseDetections.empty())
+    return out
+
+
+def file_source(path: Path, run, stride: int) -> dict:
+    """The cache key and ``detections_source`` of detections read from a file: the file and
+    its content hash, so a later eval with a detector never takes them for its own sweep."""
+    return {"detections_file": str(path), "sha256": runio.file_sha256(path), "stride": int(stride),
+            "n_frames": run.n_frames}
+
+
+def adaptive_tiler(run, det_cfg, tile_cfg, tiling):
+    """The adaptive tiler of a run (layouts from its camera and poses), or None."""
+    if tiling is None:
+        return None
+    from rangebench.detect.adaptive import tiler_for
+    from rangebench.detect.backend import resolve_model
+
+    return tiler_for(resolve_model(det_cfg.model), det_cfg.imgsz, run.camera, run.poses, tiling, tile_cfg,
+                     warn=progress.message)
+
+
+def run_detections(run, det_cfg, tile_cfg, frames: list[int], *, stride: int = 1, tiling=None,
+                   detections_file: Path | None = None, reuse: bool = True, workers=None, show_progress: bool = False):
+    """(cache key, detections, source, per-unit timings or None, adaptive tiler or None) of
+    the evaluated ``frames``: from ``detections_file``, the run's cache (same key; ``reuse``)
+    or a sweep. ``source``: ``{"kind": "sweep" | "cache"}`` or ``{"kind": "file", "file",
+    "sha256"}``."""
+    if detections_file is not None:
+        key = file_source(Path(detections_file), run, int(stride))
+        source = {"kind": "file", "file": key["detections_file"], "sha256": key["sha256"]}
+        return key, file_detections(Path(detections_file), run, frames), source, None, None
+    key = detector_key(det_cfg, tile_cfg, int(stride), run, tiling)
+    tiler = adaptive_tiler(run, det_cfg, tile_cfg, tiling)
+    dets = cached_detections(run, key, frames) if reuse else None
+    if dets is not None:
+        return key, dets, {"kind": "cache"}, None, tiler
+    dets, scale = sweep_frames(run, det_cfg, tile_cfg, frames, key, tiler, tiling=tiling, workers=workers,
+                               show_progress=show_progress)
+    return key, dets, {"kind": "sweep"}, scale, tiler
+
+
+def sweep_frames(run, det_cfg, tile_cfg, frames: list[int], key: dict, tiler=None, *, tiling=None, workers=None,
+                 show_progress: bool = False):
+    """The tiled sweep of the evaluated frames (``tiler``: adaptive layouts), on parallel
+    ``workers`` when given (``sweep_sharded``; each lays out its own frames from
+    ``tiling``), serially in the same unit files (a killed eval resumes); returns
+    (detections, per-unit timings or None)."""
+    exported = None
+    if det_cfg.precision == "int8":  # quantised once, on all the run's clips (detect.int8)
+        from rangebench.detect.int8 import int8_model
+
+        exported = str(int8_model(det_cfg, [c.path for c in run.clips], tile_cfg)[0])
+    if workers is not None and workers.parallel:
+        # a model that does not load is one line before any unit runs (on the CPU: the GPUs may be the cluster's)
+        cached_detector(replace(det_cfg, device="cpu"), exported)
+        return sweep_sharded(run, det_cfg, tile_cfg, frames, key, workers, show_progress, tiling)
+    cached_detector(det_cfg, exported)
+    return sweep_serial(run, det_cfg, tile_cfg, frames, key, show_progress, tiler), None
