@@ -17,6 +17,7 @@ from typing import Callable
 
 import pytest
 
+from rangebench import protocols
 from tests.conftest import run_cli
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -522,8 +523,9 @@ def test_resumed_adaptive_eval_describes_every_frame_in_its_tiling_summary(tmp_p
     ``tiling`` counts all 6 evaluated frames (it said 4, the resumed units only) and
     equals an undisturbed eval's, first layout (frame 0) included."""
     from rangebench.detect import DetectorConfig, TileConfig
+    from rangebench.detect import run_sweep as shard
     from rangebench.detect.adaptive import AdaptiveConfig
-    from rangebench.evaluate import pipeline, shard
+    from rangebench.evaluate import pipeline
 
     monkeypatch.setattr(shard, "SWEEP_UNIT_FRAMES", 2)
     build_run(tmp_path / "ref", n_frames=6)
@@ -531,7 +533,7 @@ def test_resumed_adaptive_eval_describes_every_frame_in_its_tiling_summary(tmp_p
     opts = lambda run: pipeline.EvalOptions(run=run, bins=BINS, tiles=TileConfig(full_frame=False),  # noqa: E731
                                             detector=DetectorConfig(backend="torch"), tiling=AdaptiveConfig(),
                                             rerun=False, progress=False, intent=False)
-    want = pipeline.run_eval(opts(tmp_path / "ref"))["tiling"]
+    want = pipeline.run_eval(opts(tmp_path / "ref"), protocols.get)["tiling"]
     real_save = shard.save_detections
 
     def save_then_die(path, dets):
@@ -540,10 +542,10 @@ def test_resumed_adaptive_eval_describes_every_frame_in_its_tiling_summary(tmp_p
 
     monkeypatch.setattr(shard, "save_detections", save_then_die)
     with pytest.raises(KeyboardInterrupt):
-        pipeline.run_eval(opts(tmp_path / "run"))
+        pipeline.run_eval(opts(tmp_path / "run"), protocols.get)
     monkeypatch.setattr(shard, "save_detections", real_save)
     shard._tilers.clear()  # a new process: no layouts of the killed one
-    pipeline.run_eval(opts(tmp_path / "run"))
+    pipeline.run_eval(opts(tmp_path / "run"), protocols.get)
     got = json.loads((tmp_path / "run" / "metrics.json").read_text())["tiling"]
     assert want["mode"] == "adaptive" and want["frames_adaptive"] == 6 and want["first_layout"]["frame"] == 0
     assert got == json.loads(json.dumps(want))
