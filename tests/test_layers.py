@@ -27,6 +27,7 @@ LAYERS = [
     {"scenes"},
     {"bodies"},
     {"place"},
+    {"export"},
     {"track"},
     {"intent"},
     {"evaluate"},

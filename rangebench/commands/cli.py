@@ -21,7 +21,7 @@ app = typer.Typer(
 
 # Order is the order of `rangebench --help`.
 COMMAND_MODULES = ("place", "eval", "compare", "study", "view", "replay", "scenes", "avatars", "intent", "telemetry",
-                   "geometry", "detector_curve")
+                   "geometry", "detector_curve", "export")
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"rangebench.commands.{_name if _name != 'eval' else 'eval_'}").register(app)
