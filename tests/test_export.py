@@ -14,7 +14,7 @@ import pytest
 from rangebench.errors import RangebenchError
 from rangebench.export import FLIP_IDX, ExportConfig, Instance, export_runs, read_data_yaml, read_yolo_labels
 from rangebench.export import dataset as D
-from rangebench.export.formats import flip_instance
+from rangebench.poseset import flip_instance
 from rangebench.types import COCO_KEYPOINTS
 from tests.conftest import run_cli
 

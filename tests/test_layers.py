@@ -20,7 +20,7 @@ PKG = Path(__file__).resolve().parent.parent / "rangebench"
 # run time (``protocols/park.py``, ...) are near the top, since they use every stage.
 LAYERS = [
     {"__init__", "__main__", "types", "errors", "boxes", "camera", "env", "runio", "runfolder", "video", "render",
-     "progress", "binning", "schedule", "protocol interface"},
+     "progress", "binning", "schedule", "poseset", "protocol interface"},
     {"telemetry"},
     {"detect"},
     {"viz"},

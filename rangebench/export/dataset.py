@@ -20,14 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
+from rangebench import poseset as F
 from rangebench import progress
 from rangebench.errors import RangebenchError, field_error, file_error
-from rangebench.export import formats as F
 from rangebench.runfolder import load_run
 from rangebench.runio import file_sha256, git_revision, to_json, write_json_atomic
 
 SPLIT_BY = ("sequence", "run")
 _TRIES = 12  # random placements tried per crop before it is dropped
+_NEG_PER_FRAME = 4  # negative candidates drawn per frame (sampled down to --negatives)
 
 
 @dataclass(frozen=True)
@@ -157,11 +158,12 @@ def _frame_crops(fr: _Frame, size: tuple[int, int], cfg: ExportConfig, rng) -> t
                 pos.append((x0, y0, anns))
                 break
     neg = []
-    for _ in range(_TRIES):
+    for _ in range(_TRIES * _NEG_PER_FRAME):
         x0, y0 = int(rng.integers(0, W - sw + 1)), int(rng.integers(0, H - sh + 1))
         if not np.any(_inside_fraction(fr.xyxy, x0, y0, sw, sh) > 0):
             neg.append((x0, y0, ()))
-            break
+            if len(neg) == _NEG_PER_FRAME:
+                break
     return pos, neg
 
 

@@ -2,7 +2,8 @@
 ultralytics pose layout (``images/<split>/*.jpg``, ``labels/<split>/*.txt``, ``data.yaml``)
 and COCO keypoint JSON (``annotations/<split>.json``). The one owner of both: their
 writers, their readers (for tests and for the trainer's checks) and the COCO left/right
-flip map.
+flip map. At the bottom layer, beside ``runfolder``, so that ``export`` writes it and
+``detect.train`` reads it.
 
 A yolo-pose label line is ``0 cx cy w h`` then 17 times ``x y v``, every coordinate
 normalised by the image width or height; ``v`` is COCO's visibility (2 visible, 1 in the

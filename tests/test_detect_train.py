@@ -1,0 +1,55 @@
+"""Fine-tuning on an exported dataset (``rangebench.detect.train``): offline, a loadable
+model, a training record; bad input is one line."""
+
+from __future__ import annotations
+
+import json
+import socket
+import sys
+from pathlib import Path
+
+import pytest
+
+from rangebench.detect.train import TrainConfig, train_pose_model
+from rangebench.errors import RangebenchError
+from rangebench.export import ExportConfig, export_runs
+from rangebench.runio import file_sha256
+
+sys.path.insert(0, str(Path(__file__).parent))
+from evalscene import build_run  # noqa: E402
+
+
+def test_bad_options_and_empty_data_are_one_line(tmp_path):
+    with pytest.raises(RangebenchError, match="imgsz"):
+        TrainConfig(imgsz=100)
+    with pytest.raises(RangebenchError, match="device"):
+        TrainConfig(device="tpu")
+    with pytest.raises(RangebenchError, match="dataset file not found"):
+        train_pose_model(tmp_path / "nope.yaml", tmp_path / "out")
+
+
+@pytest.mark.slow
+def test_one_tiny_epoch_runs_offline_and_writes_a_loadable_model(tmp_path, monkeypatch):
+    from rangebench.detect import DetectorConfig, load_detector
+
+    build_run(tmp_path / "run", n_frames=3)
+    export_runs([tmp_path / "run"], tmp_path / "ds", ExportConfig(tile_px=0, negatives=0, val_fraction=0))
+    reached = []
+
+    def no_network(*a, **k):
+        reached.append(a[:1])
+        raise OSError("network is off in this test")
+
+    monkeypatch.setattr(socket, "getaddrinfo", no_network)
+    monkeypatch.setattr(socket.socket, "connect", no_network)
+    out = tmp_path / "model"
+    rec = train_pose_model(tmp_path / "ds" / "data.yaml", out, TrainConfig(epochs=1, imgsz=160, batch=3, workers=0))
+    assert reached == []  # nothing was looked up or connected to
+    assert rec["status"] == "complete" and rec["data"]["train_images"] == 3
+    assert rec["model_sha256"] == file_sha256(out / "far-pose.pt") and rec["model_mb"] < 10
+    assert rec["data"]["export_json_sha256"] == file_sha256(tmp_path / "ds" / "export.json")
+    assert json.loads((out / "training_record.json").read_text())["options"]["seed"] == 0
+    det = load_detector(DetectorConfig(model=str(out / "far-pose.pt"), backend="torch"))  # the no-code check passes
+    assert det.kpt_shape == (17, 3)
+    assert train_pose_model(tmp_path / "ds" / "data.yaml", out, TrainConfig(epochs=1, imgsz=160, batch=3,
+                                                                             workers=0)) == rec  # done: not rerun
