@@ -244,3 +244,27 @@ def test_detector_curve_measures_the_cliff(tmp_path):
     p = write_curve(doc, tmp_path / "curve.json")
     assert band_from_document(__import__("json").loads(p.read_text()), p).cut_px == pytest.approx(doc["fit"]["h50_px"], rel=1e-4)
     assert curve_figure(doc, tmp_path / "curve.png").stat().st_size > 10_000
+
+
+def test_detector_curve_takes_real_cutouts(tmp_path):
+    """The shipped real people are a second kind of sample beside the avatars, on the same
+    images for every model: tiny ones missed, large ones found, one figure for all."""
+    from rangebench.bodies.preview import background
+    from rangebench.detect import DetectorConfig, load_detector
+    from rangebench.evaluate.detector_curve import curves_figure, detector_curves, load_cutouts
+
+    det = load_detector(DetectorConfig())
+    cutouts = load_cutouts("real")
+    assert len(cutouts) >= 2 and all(c.series == "real cutout" for c in cutouts)
+    bg = [background(640, 640, seed=k, horizon=0.001, path=False) for k in range(2)]
+    a, b = detector_curves([det, det], n_heights=3, min_px=20, max_px=300, bodies=("mannequin",),
+                           intents=("go away",), yaws_deg=(0.0, 180.0), backgrounds=bg, cutouts=cutouts,
+                           cutout_repeats=1)
+    real = [s for s in a["samples"] if s["kind"] == "real cutout"]
+    assert len(real) == 3 * len(cutouts) and a["kinds"]["real cutout"]["n_samples"] == len(real)
+    assert a["n_samples"] == 6  # the avatar fit is the avatars' alone
+    by_h = sorted(real, key=lambda s: s["height_px"])
+    assert abs(by_h[0]["height_px"] - 20) < 3 and not any(s["detected"] for s in by_h[:len(cutouts)])
+    assert all(s["detected"] for s in by_h[-len(cutouts):])
+    assert a["samples"] == b["samples"]  # the same images for both
+    assert curves_figure([a, b], tmp_path / "both.png").stat().st_size > 10_000

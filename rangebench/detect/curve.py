@@ -113,6 +113,34 @@ def curve_document(samples: list[dict], *, model: str, model_sha256: str, backen
             "reliable_band": asdict(band), "samples": samples}
 
 
+def kind_curves(samples: list[dict], bin_edges_px: np.ndarray) -> dict:
+    """Per sample ``kind`` ("avatar", "real cutout", ...): ``n_samples``, the per-bin
+    detection rate and keypoints, and the logistic ``fit`` (None with a ``note`` when the
+    kind's samples are all hits or all misses)."""
+    out = {}
+    for kind in sorted({s.get("kind", "avatar") for s in samples}):
+        rows = [s for s in samples if s.get("kind", "avatar") == kind]
+        h = np.array([s["height_px"] for s in rows], float)
+        det = np.array([bool(s["detected"]) for s in rows])
+        kp = np.array([float(s["n_keypoints"]) for s in rows])
+        bins = []
+        for lo, hi in zip(bin_edges_px[:-1], bin_edges_px[1:]):
+            m = (h >= lo) & (h < hi)
+            if m.any():
+                bins.append({"lo_px": float(lo), "hi_px": float(hi), "mean_height_px": float(h[m].mean()),
+                             "n": int(m.sum()), "detection_rate": float(det[m].mean()),
+                             "mean_keypoints_gt_0.5": float(kp[m & det].mean()) if (m & det).any() else None})
+        entry = {"n_samples": len(rows), "bins": bins, "fit": None}
+        try:
+            h50, k = fit_logistic(h, det)
+            entry["fit"] = {"kind": "logistic in ln(height_px)", "h50_px": round(h50, 3), "k": round(k, 4),
+                            "h90_px": round(logistic_height(h50, k, RELIABLE_P), 3)}
+        except ValueError:
+            entry["note"] = f"{int(det.sum())} of {len(rows)} detected: no fit"
+        out[kind] = entry
+    return out
+
+
 def band_from_document(doc: dict, where: str | Path) -> ReliableBand:
     """The ``ReliableBand`` of a curve document; one clear error naming ``where``."""
     try:
