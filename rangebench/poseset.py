@@ -118,9 +118,17 @@ def read_data_yaml(path: Path) -> dict:
         raise file_error(path, f"flip_idx: expected the COCO left/right map {list(FLIP_IDX)}, got "
                                f"{doc.get('flip_idx')!r}")
     for k in ("train", "val"):
-        if not isinstance(doc.get(k), str):
-            raise file_error(path, f"{k}: expected a folder of images, got {doc.get(k)!r}")
+        v = doc.get(k)
+        if not (isinstance(v, str) or (isinstance(v, list) and v and all(isinstance(x, str) for x in v))):
+            raise file_error(path, f"{k}: expected a folder of images or a list of folders, got {v!r}")
     return doc
+
+
+def image_folders(doc: dict, path: Path, split: str = "train") -> list[Path]:
+    """The image folders of a split of a checked ``data.yaml`` (``path`` is the file), as ultralytics resolves them."""
+    root = Path(doc.get("path") or Path(path).parent)
+    v = doc[split]
+    return [root / f for f in ([v] if isinstance(v, str) else v)]
 
 
 def coco_category() -> dict:

@@ -47,7 +47,7 @@ def test_one_tiny_epoch_runs_offline_and_writes_a_loadable_model(tmp_path, monke
     assert reached == []  # nothing was looked up or connected to
     assert rec["status"] == "complete" and rec["data"]["train_images"] == 3
     assert rec["model_sha256"] == file_sha256(out / "far-pose.pt") and rec["model_mb"] < 10
-    assert rec["data"]["export_json_sha256"] == file_sha256(tmp_path / "ds" / "export.json")
+    assert rec["data"]["exports"][0]["export_json_sha256"] == file_sha256(tmp_path / "ds" / "export.json")
     assert json.loads((out / "training_record.json").read_text())["options"]["seed"] == 0
     det = load_detector(DetectorConfig(model=str(out / "far-pose.pt"), backend="torch"))  # the no-code check passes
     assert det.kpt_shape == (17, 3)

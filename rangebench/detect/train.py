@@ -101,14 +101,14 @@ def _font_for(font: Path) -> None:
 
 
 def _count_images(data_yaml: Path) -> int:
-    from rangebench.poseset import read_data_yaml
+    from rangebench.poseset import image_folders, read_data_yaml
 
-    doc = read_data_yaml(data_yaml)
-    root = Path(doc.get("path") or data_yaml.parent)
-    folder = root / doc["train"]
-    if not folder.is_dir():
-        raise file_error(data_yaml, f"train: {folder} is not a folder")
-    return sum(1 for _ in folder.glob("*.jpg"))
+    n = 0
+    for folder in image_folders(read_data_yaml(data_yaml), data_yaml):
+        if not folder.is_dir():
+            raise file_error(data_yaml, f"train: {folder} is not a folder")
+        n += sum(1 for _ in folder.glob("*.jpg"))
+    return n
 
 
 def _device_arg(device: str) -> str:
@@ -233,10 +233,13 @@ def train_pose_model(data_yaml: str | Path, out: str | Path, cfg: TrainConfig | 
 
 
 def _data_record(data_yaml: Path, n_images: int) -> dict:
-    exp = data_yaml.parent / "export.json"
-    d = {"data_yaml": str(data_yaml), "train_images": n_images}
-    if exp.exists():
-        doc = read_json_doc(exp, "export record")
-        d.update(export_json_sha256=file_sha256(exp), export_options=doc.get("options"), runs=doc.get("runs"),
-                 counts=doc.get("counts"))
+    from rangebench.poseset import image_folders, read_data_yaml
+
+    d = {"data_yaml": str(data_yaml), "data_yaml_text": data_yaml.read_text(), "train_images": n_images, "exports": []}
+    for folder in image_folders(read_data_yaml(data_yaml), data_yaml):
+        exp = folder.parent.parent / "export.json"  # <export>/images/train
+        if exp.exists():
+            doc = read_json_doc(exp, "export record")
+            d["exports"].append({"export_json": str(exp), "export_json_sha256": file_sha256(exp),
+                                 "options": doc.get("options"), "runs": doc.get("runs"), "counts": doc.get("counts")})
     return d
