@@ -53,3 +53,20 @@ def test_one_tiny_epoch_runs_offline_and_writes_a_loadable_model(tmp_path, monke
     assert det.kpt_shape == (17, 3)
     assert train_pose_model(tmp_path / "ds" / "data.yaml", out, TrainConfig(epochs=1, imgsz=160, batch=3,
                                                                              workers=0)) == rec  # done: not rerun
+
+
+def test_the_shipped_far_model_is_recorded_safe_and_small():
+    """``--model far``: the shipped file is the one its training record names (sha256),
+    loads without running code, is <= 10 MB, carries its licence, and has a detector curve."""
+    from rangebench.detect.backend import resolve_model
+    from rangebench.detect.curve import find_curve
+    from rangebench.detect.weights import check_no_code
+
+    path = resolve_model("far")
+    rec = json.loads(path.with_name("far-pose.training_record.json").read_text())
+    assert rec["model_sha256"] == file_sha256(path) and path.stat().st_size <= 10e6
+    assert rec["status"] == "complete" and "AGPL-3.0" in rec["license"]
+    assert "AGPL-3.0" in (path.parent / "README.md").read_text()
+    check_no_code(path)
+    doc, _ = find_curve(rec["model_sha256"])
+    assert doc["model_sha256"] == rec["model_sha256"] and doc["fit"]["h50_px"] < 60

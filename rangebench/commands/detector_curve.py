@@ -17,7 +17,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("detector-curve")
     def detector_curve_cmd(
-        model: str = typer.Option(None, "--model", help="Pose model: .pt, .onnx or OpenVINO folder "
+        model: str = typer.Option(None, "--model", help="Pose model: .pt, .onnx, OpenVINO folder or far "
                                                         "(default: the shipped COCO yolo11n-pose.pt)."),
         backend: str = typer.Option(D.backend, "--backend", help="torch | onnx | openvino."),
         imgsz: int = typer.Option(D.imgsz, "--imgsz", help="Model input size (the curve is at 1x of it)."),
@@ -59,7 +59,7 @@ def register(app: typer.Typer) -> None:
         doc = docs[0]
         folder = out or runs_root() / f"detector_curve_{doc['model_sha256'][:16]}"
         folder.mkdir(parents=True, exist_ok=True)
-        cached = [write_curve(d) for d in docs][0]
+        cached = write_curve(doc)  # only the --model curve is cached for adaptive tiling; --also-model: folder only
         write_curve(doc, folder / "detector_curve.json")
         png = curve_figure(doc, folder / "detector_curve.png")
         r = {"model": doc["model"], "model_sha256": doc["model_sha256"], "n_samples": doc["n_samples"],

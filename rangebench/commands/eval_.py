@@ -212,7 +212,7 @@ def register(app: typer.Typer) -> None:
         run: Path = typer.Option(None, "--run", help="Run folder (default: the most recent under runs/)."),
         bins: str = typer.Option("10m", "--bins", help="'10m' (10 m bins to 100 m, then 100-120-150-200-open) "
                                                       "or edges such as 0,25,50,100,200."),
-        model: str = typer.Option(None, "--model", help="Pose model: .pt, .onnx or OpenVINO folder "
+        model: str = typer.Option(None, "--model", help="Pose model: .pt, .onnx, OpenVINO folder or far (shipped) "
                                                         "(default: the shipped COCO yolo11n-pose.pt)."),
         backend: str = typer.Option(D.backend, "--backend", help="torch | onnx | openvino (.pt weights are "
                                                                   "exported once and cached)."),

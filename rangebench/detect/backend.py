@@ -133,11 +133,26 @@ def model_format(path: Path) -> str:
     raise RangebenchError(f"{path}: unsupported model file (expected .pt, .onnx or an *_openvino_model folder)")
 
 
+# Optional models shipped as package data (rangebench/data/models/README.md: source, training, licence)
+SHIPPED_MODELS = {"far": "far-pose.pt"}
+
+
+def shipped_model(name: str) -> Path:
+    """The path of a shipped optional model (``--model far``)."""
+    path = Path(str(resources.files("rangebench") / "data" / "models" / SHIPPED_MODELS[name]))
+    if not path.is_file():
+        raise RangebenchError(f"--model {name}: {path} is missing from this installation")
+    return path
+
+
 def resolve_model(model: str | None) -> Path:
     """The model path, checked before ultralytics sees it (it would try to download a
-    missing ``.pt``, and fail offline with a long traceback)."""
+    missing ``.pt``, and fail offline with a long traceback). ``None`` is the COCO default;
+    a name of ``SHIPPED_MODELS`` (``far``) a shipped optional model, unless such a file exists."""
     if model is None:
         return default_weights()
+    if model in SHIPPED_MODELS and not Path(model).exists():
+        return shipped_model(model)
     path = Path(model).expanduser()
     if not path.exists():
         raise RangebenchError(f"{path}: model weights not found")

@@ -45,6 +45,7 @@ class TrainConfig:
     default: its warm-up lasts at least 100 iterations at a bias rate of 0.1, which on a
     small fine-tuning set is the whole run and wrecks the pretrained head.
     ``device``: ``cpu``, ``cuda`` or ``cuda:N``. ``workers``: data-loader processes.
+    ``freeze``: keep the first n modules fixed (10: the backbone of yolo11n-pose).
     ``val_each_epoch``: validate after every epoch (else after the last one only: a
     validation pass costs about a third of an epoch on a small CPU)."""
 
@@ -57,6 +58,7 @@ class TrainConfig:
     workers: int = 2
     lr0: float = 0.0002
     val_each_epoch: bool = False
+    freeze: int = 0
     warmup_epochs: float = 0.0
     mosaic: float = 0.5
     scale: float = 0.3
@@ -143,7 +145,8 @@ def _train(cfg: TrainConfig, data_yaml: Path, work: Path, resume: bool) -> Path:
                 project=str(work), name="train", exist_ok=True, amp=False, plots=False, val=cfg.val_each_epoch,
                 optimizer="AdamW", lr0=cfg.lr0, warmup_epochs=cfg.warmup_epochs,
                 warmup_bias_lr=cfg.lr0, mosaic=cfg.mosaic, scale=cfg.scale,
-                close_mosaic=0, patience=cfg.epochs + 1, verbose=False, cache=False, pretrained=True)
+                freeze=cfg.freeze or None, close_mosaic=0, patience=cfg.epochs + 1, verbose=False, cache=False,
+                pretrained=True)
     try:
         if resume:
             model.train(resume=True)
