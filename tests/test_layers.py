@@ -28,13 +28,14 @@ PKG = Path(__file__).resolve().parent.parent / "rangebench"
 # only re-exports the API's names, lazily (``import rangebench`` imports nothing).
 LAYERS = [
     {"__main__", "types", "errors", "boxes", "camera", "env", "runio", "runfolder", "video", "render",
-     "progress", "binning", "schedule", "protocol interface"},
+     "progress", "binning", "schedule", "poseset", "protocol interface"},
     {"telemetry"},
     {"detect"},
     {"viz"},
     {"scenes"},
     {"bodies"},
     {"place"},
+    {"export"},
     {"track"},
     {"intent"},
     {"evaluate"},
