@@ -29,20 +29,28 @@ def cache_dir() -> Path:
     return path
 
 
+def _copy_font(font: Path) -> None:
+    if font.exists():
+        return
+    try:
+        import matplotlib
+
+        src = Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"
+        font.parent.mkdir(parents=True, exist_ok=True)
+        tmp = font.with_suffix(".tmp")
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, font)
+    except Exception:  # matplotlib missing: ultralytics only needs the font for plots
+        pass
+
+
 def _ensure_yolo_config_dir() -> Path:
+    """ultralytics' config dir with a font where it looks for one (8.4 reads
+    ``YOLO_CONFIG_DIR/Ultralytics/Arial.ttf``; older releases the dir itself)."""
     cfg = Path(os.environ.get("YOLO_CONFIG_DIR") or cache_dir() / "ultralytics")
     cfg.mkdir(parents=True, exist_ok=True)
-    font = cfg / "Arial.ttf"
-    if not font.exists():
-        try:
-            import matplotlib
-
-            src = Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"
-            tmp = font.with_suffix(".tmp")
-            shutil.copyfile(src, tmp)
-            os.replace(tmp, font)
-        except Exception:  # matplotlib missing: ultralytics only needs the font for plots
-            pass
+    for font in (cfg / "Arial.ttf", cfg / "Ultralytics" / "Arial.ttf"):
+        _copy_font(font)
     return cfg
 
 
