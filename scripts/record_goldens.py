@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def _doc_moves(name: str, old_path: Path, new_doc) -> list[str]:
-    from tests.golden_compare import compare, report
+    from tests.helpers.golden_compare import compare, report
 
     if not old_path.exists():
         return [f"{name}: new (no golden document before)"]
@@ -43,7 +43,7 @@ def _write(path: Path, doc, indent) -> None:
 
 def record(protocol: str, root: Path, resweep: bool, check: bool) -> list[str]:
     """Place and eval one golden run under ``root``; returns the lines saying what moved."""
-    from tests import golden_runs as G
+    from tests.helpers import golden_runs as G
 
     out_dir = G.GOLDEN_DIR / protocol
     run = G.place(root, protocol)
@@ -75,7 +75,7 @@ def record(protocol: str, root: Path, resweep: bool, check: bool) -> list[str]:
 
 
 def _detection_moves(frozen: Path, swept: list) -> list[str]:
-    from tests.golden_compare import compare_detections
+    from tests.helpers.golden_compare import compare_detections
 
     if not frozen.exists():
         return [f"{frozen.parent.name}/detections.json: new ({len(swept)} detections)"]
@@ -85,7 +85,7 @@ def _detection_moves(frozen: Path, swept: list) -> list[str]:
 
 
 def main(argv=None) -> int:
-    from tests import golden_runs as G
+    from tests.helpers import golden_runs as G
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--resweep", action="store_true", help="run the detector (OpenVINO f32) and re-freeze detections.json")

@@ -1,7 +1,4 @@
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
@@ -10,8 +7,6 @@ from rangebench.env import configure
 # The offline / headless settings the CLI and the API calls apply, for tests that call
 # library functions directly (``import rangebench`` sets nothing).
 configure()
-
-ROOT = Path(__file__).resolve().parent.parent
 
 # Tests that run a detector mean f32 (OpenVINO's inference precision hint), which every
 # x86 CPU runs; "auto" would be bf16 on CPUs with AMX/AVX512-BF16 and f32 elsewhere, so a
@@ -25,11 +20,3 @@ os.environ.setdefault("RANGEBENCH_OV_PRECISION", "f32")
 def _isolated_runs(tmp_path, monkeypatch):
     """Every test writes its run folders under its own temporary directory."""
     monkeypatch.setenv("RANGEBENCH_RUNS", str(tmp_path / "runs"))
-
-
-def run_cli(*args, cwd=None, env=None, timeout=600):
-    """Run the real `rangebench` console entry point in a subprocess."""
-    e = dict(os.environ)
-    e.update(env or {})
-    return subprocess.run([sys.executable, "-m", "rangebench.commands.cli", *map(str, args)], cwd=cwd or ROOT,
-                          env=e, capture_output=True, text=True, timeout=timeout)

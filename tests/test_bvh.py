@@ -3,92 +3,24 @@ retargeting onto the SMPL-X skeleton, motion folders; the CMU salsa clips as rea
 
 from __future__ import annotations
 
-import gzip
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from rangebench.bodies.bvh import bvh_positions, import_bvh, map_joints, read_bvh
 from rangebench.bodies.keypoints import coco_keypoints_3d
 from rangebench.bodies.library import fit_frames, intent_from_name, load_library
-from rangebench.bodies.motions import generate_motion, ground_motion
-from rangebench.bodies.skeleton import JOINT_NAMES, PARENTS, J, forward_kinematics, rotvec_to_matrix, skeleton
+from rangebench.bodies.skeleton import J, forward_kinematics, skeleton
 from rangebench.errors import RangebenchError
 from rangebench.types import Motion
+from tests.helpers.bvh import CMU_NAMES, DAZ_NAMES, MIXAMO_NAMES, neutral_motion, write_bvh
 
 SALSA = Path(__file__).resolve().parent.parent / "avatars" / "motions" / "cmu-salsa"
 
-CMU_NAMES = {
-    "pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "LowerBack",
-    "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine", "left_ankle": "LeftFoot",
-    "right_ankle": "RightFoot", "spine3": "Spine1", "left_foot": "LeftToeBase", "right_foot": "RightToeBase",
-    "neck": "Neck", "left_collar": "LeftShoulder", "right_collar": "RightShoulder", "head": "Head",
-    "left_shoulder": "LeftArm", "right_shoulder": "RightArm", "left_elbow": "LeftForeArm",
-    "right_elbow": "RightForeArm", "left_wrist": "LeftHand", "right_wrist": "RightHand",
-}
-DAZ_NAMES = {**{k: v for k, v in CMU_NAMES.items()}, "pelvis": "hip", "left_hip": "lThigh", "right_hip": "rThigh",
-             "left_knee": "lShin", "right_knee": "rShin", "left_ankle": "lFoot", "right_ankle": "rFoot",
-             "left_foot": "lToe", "right_foot": "rToe", "spine1": "abdomen", "spine2": "abdomen2", "spine3": "chest",
-             "neck": "neck", "head": "head", "left_collar": "lCollar", "right_collar": "rCollar",
-             "left_shoulder": "lShldr", "right_shoulder": "rShldr", "left_elbow": "lForeArm",
-             "right_elbow": "rForeArm", "left_wrist": "lHand", "right_wrist": "rHand"}
-MIXAMO_NAMES = {k: f"mixamorig:{v}" for k, v in CMU_NAMES.items()}
 # SMPL-X (x left, y up, z forward) -> a z-up file (x right, y forward... any proper rotation)
 Z_UP = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
-
-
-def write_bvh(path: Path, motion: Motion, names: dict, *, unit_m: float = 0.01, A=np.eye(3), fps: float = 60.0,
-              tpose_frames: int = 0) -> np.ndarray:
-    """A BVH of ``motion`` on the neutral SMPL-X skeleton (file axes ``A @ smplx``,
-    ``unit_m`` metres per unit, ``tpose_frames`` rest frames first, Euler ZXY). Returns
-    the SMPL-X-frame joint positions (T, 22, 3) m of the motion frames."""
-    skel = skeleton(None)
-    off = skel.offsets_m @ A.T / unit_m
-    children = {j: [c for c in range(22) if PARENTS[c] == j] for j in range(22)}
-    lines = ["HIERARCHY"]
-    order = []  # channel data follow the hierarchy's depth-first order
-
-    def emit(j, depth):
-        order.append(j)
-        ind = "  " * depth
-        lines.append(f"{ind}{'ROOT' if j == 0 else 'JOINT'} {names[JOINT_NAMES[j]]}")
-        lines.append(ind + "{")
-        lines.append(f"{ind}  OFFSET {off[j][0]:.6f} {off[j][1]:.6f} {off[j][2]:.6f}")
-        ch = "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation" if j == 0 else \
-            "3 Zrotation Xrotation Yrotation"
-        lines.append(f"{ind}  CHANNELS {ch}")
-        for c in children[j]:
-            emit(c, depth + 1)
-        if not children[j]:
-            lines.extend([f"{ind}  End Site", ind + "  {", f"{ind}    OFFSET 0.0 {0.05 / unit_m:.4f} 0.0", ind + "  }"])
-        lines.append(ind + "}")
-
-    emit(0, 0)
-    go, bp = motion.global_orient, motion.body_pose
-    R = rotvec_to_matrix(np.concatenate([go[:, None], bp], axis=1))  # (T, 22, 3, 3)
-    R = A @ R @ A.T
-    root = (motion.transl + skel.joints_m[0]) @ A.T / unit_m
-    eul = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_euler("ZXY", degrees=True).reshape(len(go), 22, 3)
-    rows = [np.concatenate([root[t], eul[t, order].ravel()]) for t in range(len(go))]
-    rest_row = np.concatenate([root[0], np.zeros(66)])
-    rows = [rest_row] * tpose_frames + rows
-    lines += ["MOTION", f"Frames: {len(rows)}", f"Frame Time: {1.0 / fps:.8f}"]
-    lines += [" ".join(f"{v:.6f}" for v in r) for r in rows]
-    text = "\n".join(lines) + "\n"
-    if path.name.endswith(".gz"):
-        path.write_bytes(gzip.compress(text.encode()))
-    else:
-        path.write_text(text)
-    return forward_kinematics(go, bp, motion.transl, skel)
-
-
-def _neutral(intent: str, seed: int, n: int, fps: float = 60.0) -> Motion:
-    m = generate_motion(intent, seed, n_frames=n, fps=fps)
-    tr = ground_motion(m.global_orient, m.body_pose, m.transl, np.zeros(10))
-    return Motion(m.global_orient, m.body_pose, tr, np.zeros(10), fps, m.intent, m.name)
 
 
 def test_fk_of_a_tiny_bvh_gives_known_positions(tmp_path):
@@ -129,7 +61,7 @@ Frame Time: 0.5
     (MIXAMO_NAMES, 0.0254 / 0.45, np.eye(3), "cmu", "+y"),
 ])
 def test_round_trip_recovers_joint_positions(tmp_path, names, unit_m, A, unit_name, up):
-    m = _neutral("come to me", 3, 120)
+    m = neutral_motion("come to me", 3, 120)
     path = tmp_path / "clip.bvh.gz"
     truth = write_bvh(path, m, names, unit_m=unit_m, A=A, fps=60.0, tpose_frames=12)
     got, rep = import_bvh(path, intent="come to me", fps=30.0)
@@ -170,7 +102,7 @@ def test_clavicles_take_their_swing_from_the_captures_own_rest_pose(tmp_path, mo
     and real DAZ clips' clavicles dropped them by ~7 cm)."""
     from rangebench.bodies import bvh
 
-    m = _neutral("come to me", 3, 40)
+    m = neutral_motion("come to me", 3, 40)
     still = Motion(np.zeros_like(m.global_orient), np.zeros_like(m.body_pose), m.transl * 0, np.zeros(10), 60.0)
     path = tmp_path / "tilted.bvh"
     write_bvh(path, still, CMU_NAMES, unit_m=0.01, fps=60.0)
@@ -212,7 +144,7 @@ def test_bad_bvh_files_name_file_and_problem(tmp_path):
 
 
 def test_motion_folder_intents_from_sidecar_and_names(tmp_path):
-    m = _neutral("dancing", 1, 90, fps=30.0)
+    m = neutral_motion("dancing", 1, 90, fps=30.0)
     write_bvh(tmp_path / "happy_to_see_you_take2.bvh", m, CMU_NAMES, fps=30.0)
     write_bvh(tmp_path / "clip7.bvh", m, CMU_NAMES, fps=30.0)
     (tmp_path / "intents.json").write_text(json.dumps({"clip7": "none"}))
@@ -258,9 +190,9 @@ def test_place_drives_avatars_from_a_motion_folder(tmp_path):
     from rangebench.place import PlaceConfig
     from rangebench.place.motion_source import avatar_motion, placement_intents
 
-    m = _neutral("surprise", 2, 150, fps=30.0)
+    m = neutral_motion("surprise", 2, 150, fps=30.0)
     write_bvh(tmp_path / "surprise_a.bvh", m, CMU_NAMES, fps=30.0)
-    write_bvh(tmp_path / "none_walk.bvh", _neutral("dancing", 3, 150, fps=30.0), DAZ_NAMES, fps=30.0)
+    write_bvh(tmp_path / "none_walk.bvh", neutral_motion("dancing", 3, 150, fps=30.0), DAZ_NAMES, fps=30.0)
     cfg = PlaceConfig(motions=str(tmp_path))
     assert placement_intents(cfg) == ("surprise", "none")
     a = avatar_motion(cfg, "surprise", 4, 60, 30.0)

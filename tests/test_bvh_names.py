@@ -5,39 +5,25 @@ error line naming what is left unmapped. Synthetic skeletons in each naming styl
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from rangebench.bodies.bvh import bvh_positions, import_bvh, map_joints, read_bvh, read_joint_map
 from rangebench.bodies.bvh_joints import classify, tokens_of
 from rangebench.bodies.keypoints import coco_keypoints_3d
-from rangebench.bodies.skeleton import JOINT_NAMES, PARENTS, J, forward_kinematics, rotvec_to_matrix, skeleton
+from rangebench.bodies.skeleton import J, forward_kinematics, skeleton
 from rangebench.errors import RangebenchError
-from rangebench.types import Motion
-from tests.test_bvh import CMU_NAMES, DAZ_NAMES, MIXAMO_NAMES, _neutral
+from tests.helpers.bvh import (
+    CMU_NAMES,
+    DAZ_NAMES,
+    ISSUE,
+    MIXAMO_NAMES,
+    _sided,
+    neutral_motion,
+    write_skeleton_bvh,
+)
 
-SIDES = (("left", "L", "l", "Left"), ("right", "R", "r", "Right"))
-
-
-def _sided(pattern: dict[str, str]) -> dict[str, str]:
-    """SMPL-X joint -> BVH name from a pattern with {S}/{s}/{Side} for L/l/Left (R/r/Right)."""
-    out = {}
-    for smplx in JOINT_NAMES:
-        side = next((s for s in SIDES if smplx.startswith(s[0] + "_")), None)
-        key = smplx.split("_", 1)[1] if side else smplx
-        pat = pattern[key]
-        out[smplx] = pat.format(S=side[1], s=side[2], Side=side[3]) if side else pat
-    return out
-
-
-# the issue's skeleton: _L/_R suffixes, Shoulder_* the clavicle, a joint_Root above the hips
-ISSUE = _sided({"pelvis": "Hips", "spine1": "Spine", "spine2": "Chest", "spine3": "UpperChest", "neck": "Neck",
-                "head": "Head", "collar": "Shoulder_{S}", "shoulder": "UpperArm_{S}", "elbow": "LowerArm_{S}",
-                "wrist": "Hand_{S}", "hip": "UpperLeg_{S}", "knee": "LowerLeg_{S}", "ankle": "Foot_{S}",
-                "foot": "Toes_{S}"})
 STYLES = {
     "issue": ISSUE,
     "cmu": CMU_NAMES, "daz": DAZ_NAMES, "mixamo": MIXAMO_NAMES,
@@ -67,64 +53,6 @@ STYLES = {
                          "elbow": "{s}_elbow", "wrist": "{s}_wrist", "hip": "{s}_hip", "knee": "{s}_knee",
                          "ankle": "{s}_ankle", "foot": "{s}_toe"}),
 }
-
-
-def write_skeleton_bvh(path: Path, motion: Motion, names: dict[str, str], *, unit_m: float = 0.01,
-                       root: str | None = None, extras: tuple[tuple[str, str, tuple], ...] = (),
-                       arm_offset_turn_deg: float = 0.0) -> np.ndarray:
-    """A BVH of ``motion`` on the neutral SMPL-X skeleton with 6 channels on EVERY joint (the
-    position channels carry each joint's true local position, per Blender: they replace the
-    OFFSET). ``root``: an extra root joint at the origin above the hips; ``extras``:
-    (name, parent SMPL-X joint, offset m) decoy joints with no motion; ``arm_offset_turn_deg``
-    turns the elbows' and wrists' written OFFSETs about the vertical (the channels stay
-    true: a reader that adds channels to offsets gets the arms wrong). Returns the true
-    SMPL-X-frame joint positions (T, 22, 3) m."""
-    skel = skeleton(None)
-    off = skel.offsets_m / unit_m
-    turn = Rotation.from_euler("y", arm_offset_turn_deg, degrees=True).as_matrix()
-    T = motion.n_frames
-    Rl = rotvec_to_matrix(np.concatenate([motion.global_orient[:, None], motion.body_pose], axis=1))
-    eul = Rotation.from_matrix(Rl.reshape(-1, 3, 3)).as_euler("ZXY", degrees=True).reshape(T, 22, 3)
-    pelvis_t = (motion.transl + skel.joints_m[0]) / unit_m
-    kids = {j: [c for c in range(22) if PARENTS[c] == j] for j in range(22)}
-    lines, cols = ["HIERARCHY"], []
-    chans = "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
-
-    def node(kind, name, offset, depth, body, data):
-        ind = "  " * depth
-        lines.extend([f"{ind}{kind} {name}", ind + "{", f"{ind}  OFFSET {' '.join(f'{v:.6f}' for v in offset)}",
-                      f"{ind}  {chans}"])
-        cols.append(data)
-        body(depth + 1)
-        lines.append(ind + "}")
-
-    def end_site(depth):
-        ind = "  " * depth
-        lines.extend([f"{ind}End Site", ind + "{", f"{ind}  OFFSET 0.0 {0.05 / unit_m:.4f} 0.0", ind + "}"])
-
-    def emit(j, depth, kind):
-        local = pelvis_t if j == 0 else np.broadcast_to(off[j], (T, 3))
-        written = off[j] @ turn.T if JOINT_NAMES[j].endswith(("elbow", "wrist")) else off[j]
-
-        def body(d):
-            for c in kids[j]:
-                emit(c, d, "JOINT")
-            for name, parent, o in extras:
-                if parent == JOINT_NAMES[j]:
-                    node("JOINT", name, np.asarray(o) / unit_m, d, end_site, np.zeros((T, 6)))
-            if not kids[j]:
-                end_site(d)
-        node(kind, names[JOINT_NAMES[j]], written, depth, body, np.concatenate([local, eul[:, j]], axis=1))
-
-    if root is None:
-        emit(0, 0, "ROOT")
-    else:
-        node("ROOT", root, np.zeros(3), 0, lambda d: emit(0, d, "JOINT"), np.zeros((T, 6)))
-    lines += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / motion.fps:.8f}"]
-    data = np.concatenate(cols, axis=1)
-    lines += [" ".join(f"{v:.6f}" for v in row) for row in data]
-    path.write_text("\n".join(lines) + "\n")
-    return forward_kinematics(motion.global_orient, motion.body_pose, motion.transl, skel)
 
 
 ISSUE_TINY = """HIERARCHY
@@ -188,7 +116,7 @@ def test_position_channels_replace_offsets_as_blender_reads_them(tmp_path):
 @pytest.mark.parametrize("style", sorted(STYLES))
 def test_every_naming_style_maps_every_joint(tmp_path, style):
     names = STYLES[style]
-    m = _neutral("come to me", 1, 4, fps=30.0)
+    m = neutral_motion("come to me", 1, 4, fps=30.0)
     write_skeleton_bvh(tmp_path / "s.bvh", m, names, root="joint_Root" if style == "issue" else None)
     clip = read_bvh(tmp_path / "s.bvh")
     got = {k: clip.names[j] for k, j in map_joints(clip).items()}
@@ -215,7 +143,7 @@ def test_the_hierarchy_decides_shoulders_and_overrules_stray_names(tmp_path):
     """A ``LeftHand`` prop on the chest and a ``RightLegStrap`` on the pelvis sit shallower
     than the real joints: the wrist must be below the elbow, the knee below the thigh and
     above an ankle. A twist bone is no elbow."""
-    m = _neutral("come to me", 1, 4, fps=30.0)
+    m = neutral_motion("come to me", 1, 4, fps=30.0)
     extras = (("LeftHand", "spine3", (0.1, 0.0, 0.1)), ("RightLegStrap", "pelvis", (-0.1, 0.0, 0.1)),
               ("LeftForeArmTwist", "left_elbow", (0.1, 0.0, 0.0)))
     write_skeleton_bvh(tmp_path / "s.bvh", m, {**CMU_NAMES, "left_wrist": "LeftHand.001"}, extras=extras)
@@ -230,7 +158,7 @@ def test_issue_skeleton_imports_with_the_source_pose(tmp_path):
     """The issue's skeleton (joint_Root, _L/_R suffixes, 6 channels on every bone) with
     OFFSETs that disagree with the position channels (the arms' turned 90 deg): the
     imported body follows the channels, as Blender would show it."""
-    m = _neutral("come to me", 3, 60, fps=30.0)
+    m = neutral_motion("come to me", 3, 60, fps=30.0)
     truth = write_skeleton_bvh(tmp_path / "issue.bvh", m, ISSUE, root="joint_Root", arm_offset_turn_deg=90.0)
     got, rep = import_bvh(tmp_path / "issue.bvh", fps=30.0, skip_tpose=False)
     assert rep["units"] == "cm" and rep["up_axis"] == "+y" and rep["joints"]["left_collar"] == "Shoulder_L"
@@ -243,7 +171,7 @@ def test_issue_skeleton_imports_with_the_source_pose(tmp_path):
 
 
 def test_unmapped_joints_name_themselves_and_a_joint_map_fixes_them(tmp_path):
-    m = _neutral("come to me", 2, 30, fps=30.0)
+    m = neutral_motion("come to me", 2, 30, fps=30.0)
     names = {**ISSUE, "left_elbow": "Bone_07", "left_wrist": "Bone_08"}
     write_skeleton_bvh(tmp_path / "odd.bvh", m, names)
     with pytest.raises(RangebenchError) as e:
@@ -273,7 +201,7 @@ def test_unmapped_joints_name_themselves_and_a_joint_map_fixes_them(tmp_path):
 
 
 def test_a_skeleton_without_a_neck_bone_takes_the_heads_parent(tmp_path):
-    m = _neutral("come to me", 1, 4, fps=30.0)
+    m = neutral_motion("come to me", 1, 4, fps=30.0)
     write_skeleton_bvh(tmp_path / "s.bvh", m, {**ISSUE, "neck": "UpperChest2"})
     clip = read_bvh(tmp_path / "s.bvh")
     got = {k: clip.names[j] for k, j in map_joints(clip).items()}
@@ -282,9 +210,9 @@ def test_a_skeleton_without_a_neck_bone_takes_the_heads_parent(tmp_path):
 
 def test_cli_imports_with_a_joint_map(tmp_path):
     from rangebench.bodies.motions import load_motion
-    from tests.conftest import run_cli
+    from tests.helpers.cli import run_cli
 
-    write_skeleton_bvh(tmp_path / "odd.bvh", _neutral("dancing", 1, 20, fps=30.0),
+    write_skeleton_bvh(tmp_path / "odd.bvh", neutral_motion("dancing", 1, 20, fps=30.0),
                        {**ISSUE, "left_elbow": "Bone_07", "left_wrist": "Bone_08"})
     (tmp_path / "map.json").write_text(json.dumps({"left_shoulder": "UpperArm_L", "left_elbow": "Bone_07",
                                                    "left_wrist": "Bone_08"}))

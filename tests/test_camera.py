@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from rangebench import camera
 from rangebench.types import CameraPose, TelemetrySample
-from tests.conftest import run_cli
+from tests.helpers.cli import run_cli
 
 
 def test_nadir_centre_ray_hits_ground_at_altitude():

@@ -18,10 +18,8 @@ from typing import Callable
 import pytest
 
 from rangebench import protocols
-from tests.conftest import run_cli
-
-sys.path.insert(0, str(Path(__file__).parent))
-from evalscene import build_run  # noqa: E402
+from tests.helpers.cli import run_cli
+from tests.helpers.evalscene import build_run
 
 BINS = "0,5,10,20,30,inf"
 
@@ -51,7 +49,7 @@ def _tlog(d: Path) -> Path:
 
 
 def _hostile_tlog(d: Path) -> Path:
-    from tests.test_telemetry_hostile import with_fields
+    from tests.helpers.mavlink_bytes import with_fields
 
     p = _tlog(d)
     p.write_bytes(with_fields(p.read_bytes(), [("GLOBAL_POSITION_INT", k, "lat", 2**31 - 1) for k in range(10)]))
@@ -88,9 +86,9 @@ def _evil_pt(d: Path) -> Path:
     """A .pt whose pickle would create ``d/CODE_RAN`` (the snapshot check sees it)."""
     import torch
 
-    from tests.test_model_safety import _Payload
+    from tests.helpers.payload import Payload
 
-    torch.save({"model": _Payload(d / "CODE_RAN")}, d / "evil-pose.pt")
+    torch.save({"model": Payload(d / "CODE_RAN")}, d / "evil-pose.pt")
     return d / "evil-pose.pt"
 
 
@@ -98,10 +96,10 @@ def _raw_pickle_pt(d: Path) -> Path:
     """A .pt written by pickle.dump (no torch zip): loading it would create ``d/CODE_RAN``."""
     import pickle
 
-    from tests.test_model_safety import _Payload
+    from tests.helpers.payload import Payload
 
     with open(d / "evil-raw.pt", "wb") as f:
-        pickle.dump({"model": _Payload(d / "CODE_RAN")}, f)
+        pickle.dump({"model": Payload(d / "CODE_RAN")}, f)
     return d / "evil-raw.pt"
 
 
@@ -121,7 +119,7 @@ def _intent_model(d: Path, name: str, module, *, onnx_batch: int | None = None) 
 
     import torch
 
-    from tests.test_intent_byo import _sidecar
+    from tests.helpers.intent import sidecar
 
     p = d / name
     with warnings.catch_warnings():
@@ -134,7 +132,7 @@ def _intent_model(d: Path, name: str, module, *, onnx_batch: int | None = None) 
             torch.onnx.export(module, (torch.zeros(n, 60, 17, 2), torch.zeros(n, 60, 17)), str(p),
                               input_names=list(names[:2]), output_names=list(names[2:]), dynamo=False,
                               dynamic_axes={k: {0: "n"} for k in names} if onnx_batch == 0 else None)
-    _sidecar(p)
+    sidecar(p)
     return p
 
 
@@ -221,10 +219,10 @@ SRT_NO_HEIGHT = ("1\n2017.08.05 14:11:51,393,525\n[latitude : -20.2533] [longtit
 def _bvh(d: Path, row: int | None = None, col: int = 0, value: str = "", frames: int | None = None) -> Path:
     """A real 20-frame CMU-named BVH clip; ``row``/``col`` replaced by ``value``, or the
     header's ``Frames:`` set to ``frames``."""
-    from tests.test_bvh import CMU_NAMES, _neutral, write_bvh
+    from tests.helpers.bvh import CMU_NAMES, neutral_motion, write_bvh
 
     p = d / "clip.bvh"
-    write_bvh(p, _neutral("dancing", 1, 20, fps=30.0), CMU_NAMES, fps=30.0)
+    write_bvh(p, neutral_motion("dancing", 1, 20, fps=30.0), CMU_NAMES, fps=30.0)
     lines = p.read_text().splitlines()
     first = lines.index("MOTION") + 3
     if row is not None:
@@ -239,11 +237,10 @@ def _bvh(d: Path, row: int | None = None, col: int = 0, value: str = "", frames:
 
 def _odd_bvh(d: Path) -> Path:
     """A BVH in the issue-23 naming whose left forearm and hand are Bone_07, Bone_08."""
-    from tests.test_bvh import _neutral
-    from tests.test_bvh_names import ISSUE, write_skeleton_bvh
+    from tests.helpers.bvh import ISSUE, neutral_motion, write_skeleton_bvh
 
     p = d / "odd.bvh"
-    write_skeleton_bvh(p, _neutral("dancing", 1, 10, fps=30.0), {**ISSUE, "left_elbow": "Bone_07",
+    write_skeleton_bvh(p, neutral_motion("dancing", 1, 10, fps=30.0), {**ISSUE, "left_elbow": "Bone_07",
                                                                  "left_wrist": "Bone_08"})
     return p
 
@@ -704,7 +701,7 @@ def test_disk_full_is_one_line_and_resumes(tmp_path, monkeypatch):
     same command on a disk with space resumes and gives the same run as an undisturbed one."""
     import subprocess
 
-    from tests.test_place import TINY_PARK
+    from tests.helpers.scenes import TINY_PARK
 
     (tmp_path / "tinypark.yaml").write_text(TINY_PARK)
     monkeypatch.setenv("RANGEBENCH_FOOTAGE", str(tmp_path / "footage"))

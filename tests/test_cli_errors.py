@@ -1,10 +1,10 @@
 """Library errors name the field that holds a bad value; the CLI names the flag that set it."""
 
 import pytest
-from conftest import run_cli
 
 from rangebench.commands.flags import cli_message, flag_of
 from rangebench.errors import FieldError, RangebenchError, file_error
+from tests.helpers.cli import run_cli
 
 
 def test_library_names_fields_cli_names_flags():

@@ -11,7 +11,7 @@ import pytest
 from rangebench.bodies.cutout import extract_cutout, load_cutout, save_cutout
 from rangebench.env import PROJECT_ROOT
 from rangebench.errors import RangebenchError
-from tests.conftest import run_cli
+from tests.helpers.cli import run_cli
 
 SHIPPED = PROJECT_ROOT / "avatars" / "cutouts"
 

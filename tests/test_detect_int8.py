@@ -1,17 +1,13 @@
 """INT8 OpenVINO: the shipped yolo11n-pose quantised offline with NNCF on a few frames of
 a rendered clip, cached by calibration set, and detecting like the f32 model."""
 
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from evalscene import build_run  # noqa: E402
-
 from rangebench.detect import DetectorConfig, TileConfig, load_detector, sweep_frame  # noqa: E402
 from rangebench.errors import RangebenchError  # noqa: E402
+from tests.helpers.evalscene import build_run
 
 pytest.importorskip("nncf", reason="INT8 needs nncf (pinned in pyproject; pip install nncf==3.4.0)")
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import socket
-import sys
-from pathlib import Path
 
 import pytest
 
@@ -14,9 +12,7 @@ from rangebench.detect.train import TrainConfig, train_pose_model
 from rangebench.errors import RangebenchError
 from rangebench.export import ExportConfig, export_runs
 from rangebench.runio import file_sha256
-
-sys.path.insert(0, str(Path(__file__).parent))
-from evalscene import build_run  # noqa: E402
+from tests.helpers.evalscene import build_run
 
 
 def test_bad_options_and_empty_data_are_one_line(tmp_path):

@@ -4,14 +4,11 @@ uniform fallback (one warning) for a run without poses."""
 
 import json
 import shutil
-import sys
-from pathlib import Path
 
 import pytest
-from conftest import run_cli
 
-sys.path.insert(0, str(Path(__file__).parent))
-from evalscene import build_run  # noqa: E402
+from tests.helpers.cli import run_cli
+from tests.helpers.evalscene import build_run
 
 BINS = "0,5,10,20,30,inf"
 

@@ -3,16 +3,12 @@ a rendered person in an H.264 clip, literal ground truth, the real COCO yolo11n-
 
 import csv
 import json
-import sys
-from pathlib import Path
 
 import pytest
-from conftest import run_cli
-
-sys.path.insert(0, str(Path(__file__).parent))
-from evalscene import build_run  # noqa: E402
 
 from rangebench import protocols
+from tests.helpers.cli import run_cli
+from tests.helpers.evalscene import build_run
 
 BINS = "0,5,10,20,30,inf"
 

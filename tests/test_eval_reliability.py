@@ -7,16 +7,13 @@ from __future__ import annotations
 
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import pytest
 
 from rangebench import protocols
-from tests.conftest import run_cli
-
-sys.path.insert(0, str(Path(__file__).parent))
-from evalscene import build_run  # noqa: E402
+from tests.helpers.cli import run_cli
+from tests.helpers.evalscene import build_run
 
 BINS = "0,5,10,20,30,inf"
 N = 6

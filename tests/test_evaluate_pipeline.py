@@ -3,20 +3,17 @@ stored as a previous sweep would have (no model): resort protocol, geometry dist
 the detections cache rules."""
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-from evalscene import build_run  # noqa: E402
 
 from rangebench import protocols
 from rangebench.detect import DetectorConfig, TileConfig
 from rangebench.evaluate.pipeline import EvalOptions, detections_to_coco, detector_key, run_eval, store_detections
 from rangebench.runfolder import load_run
 from rangebench.types import PoseDetections
+from tests.helpers.evalscene import build_run
 
 TILES = TileConfig(full_frame=False)
 

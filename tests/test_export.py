@@ -5,7 +5,6 @@ options select what they say, output is whole or absent."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,10 +15,8 @@ from rangebench.export import FLIP_IDX, ExportConfig, Instance, export_runs, rea
 from rangebench.export import dataset as D
 from rangebench.poseset import flip_instance
 from rangebench.types import COCO_KEYPOINTS
-from tests.conftest import run_cli
-
-sys.path.insert(0, str(Path(__file__).parent))
-from evalscene import build_run  # noqa: E402
+from tests.helpers.cli import run_cli
+from tests.helpers.evalscene import build_run
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """Golden runs: a fixed small Park and Resort place + eval (640x360, 60 frames, mannequin,
-seed 0; ``tests/golden_runs.py``) compared field by field with the documents checked in
+seed 0; ``tests/helpers/golden_runs.py``) compared field by field with the documents checked in
 under ``tests/golden/<protocol>/``, each field within the tolerance its name gives it
-(``tests/golden_compare.py``: ids and counts exact, pixels +-0.05 px, distances +-1e-3 m,
+(``tests/helpers/golden_compare.py``: ids and counts exact, pixels +-0.05 px, distances +-1e-3 m,
 scores +-0.02, rates +-1/n, D50 within its interval). A failure names each field's JSON
 path, both values and the tolerance.
 
@@ -21,8 +21,8 @@ import json
 import pytest
 
 from rangebench import protocols
-from tests import golden_runs as G
-from tests.golden_compare import compare, compare_detections, report
+from tests.helpers import golden_runs as G
+from tests.helpers.golden_compare import compare, compare_detections, report
 
 
 @pytest.fixture(scope="module")

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from intent_synth import synth_source
 
 from rangebench.errors import RangebenchError
 from rangebench.intent import c10_score, fill_gaps, normalize_keypoints, sequence_intent
 from rangebench.intent.normalize import normalization_transform
 from rangebench.types import INTENTS
+from tests.helpers.intent_synth import synth_source
 
 
 def _standing(T: int = 60, x0: float = 500.0, y0: float = 300.0, torso_px: float = 40.0) -> np.ndarray:

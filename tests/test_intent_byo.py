@@ -3,7 +3,6 @@ model built here: a "hands up" rule on pixel (or normalised) keypoints."""
 
 from __future__ import annotations
 
-import json
 import sys
 import warnings
 
@@ -13,8 +12,7 @@ import torch
 
 from rangebench.errors import RangebenchError
 from rangebench.intent import load_classifier, sequence_intent
-
-CLASSES = ["happy to see you", "none"]
+from tests.helpers.intent import CLASSES, sidecar
 
 
 def _hands_up_logits(xy, conf):
@@ -57,13 +55,6 @@ def _track(up: bool, T: int = 90) -> tuple[np.ndarray, np.ndarray]:
     return xy, np.full((T, 17), 0.9)
 
 
-def _sidecar(path, **kw):
-    d = {"classes": CLASSES, "input": "pixels", "window": 60, "forecast": True, "horizon": 30,
-         "name": "hands-up", "trained_on": "a hand-written rule (test)"}
-    d.update(kw)
-    path.with_suffix(".json").write_text(json.dumps(d))
-
-
 def _check(clf, forecast: bool):
     for up, want in ((True, "happy to see you"), (False, "none")):
         xy, conf = _track(up)
@@ -87,7 +78,7 @@ def test_onnx_model_with_sidecar(tmp_path):
                           dynamo=False)
     with pytest.raises(RangebenchError, match="no sidecar JSON"):
         load_classifier(p)
-    _sidecar(p)
+    sidecar(p)
     clf = load_classifier(p)
     assert clf.kind == "onnx" and clf.model_name == "hands-up"
     _check(clf, forecast=True)
@@ -96,12 +87,12 @@ def test_onnx_model_with_sidecar(tmp_path):
 def test_torchscript_model_without_forecast(tmp_path):
     p = tmp_path / "hands.pt"
     torch.jit.save(torch.jit.script(HandsUpNoForecast()), str(p))
-    _sidecar(p, forecast=False)
+    sidecar(p, forecast=False)
     clf = load_classifier(p)
     assert clf.kind == "torchscript" and not clf.has_forecast
     _check(clf, forecast=False)
     # a declared forecast the model does not give is one clear error
-    _sidecar(p, forecast=True)
+    sidecar(p, forecast=True)
     xy, conf = _track(True)
     with pytest.raises(RangebenchError, match="declared a forecast of 30 frames, got None"):
         sequence_intent(load_classifier(p), xy, conf, np.ones(len(xy), bool))
@@ -136,7 +127,7 @@ def test_entry_point_and_bad_specs(tmp_path, monkeypatch):
         load_classifier("byo_hands:nope")
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"not onnx")
-    _sidecar(bad)
+    sidecar(bad)
     with pytest.raises(RangebenchError, match="bad.onnx: not a loadable ONNX model"):
         load_classifier(bad)
 
@@ -146,7 +137,7 @@ def test_held_out_eval_of_a_foreign_model_reports_no_c10(tmp_path):
 
     p = tmp_path / "hands.pt"
     torch.jit.save(torch.jit.script(HandsUpNoForecast()), str(p))
-    _sidecar(p, forecast=False, classes=["happy to see you", "laughing"])
+    sidecar(p, forecast=False, classes=["happy to see you", "laughing"])
     r = evaluate_classifier(load_classifier(p), seed=2, n_motions_per_class=2, views_per_motion=2,
                             keypoints="fk", levels={"clean": 0.0})
     assert r["n_windows"] == 8 and r["by_level"]["clean"]["c10_mean"] is None

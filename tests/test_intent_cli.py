@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import run_cli
 
 from rangebench.types import CLASSES
+from tests.helpers.cli import run_cli
 
 
 def test_shipped_checkpoint_loads_with_metadata_and_beats_a_floor():

@@ -3,7 +3,6 @@ in one line on every backend (the marker it would write never appears) unless th
 trusts it; real ultralytics pose and segmentation checkpoints load through the checked
 path."""
 
-import os
 import pickle
 
 import pytest
@@ -12,21 +11,14 @@ import torch
 from rangebench.detect.backend import DetectorConfig, default_weights, load_detector
 from rangebench.detect.weights import check_no_code, safe_checkpoint
 from rangebench.errors import RangebenchError
-
-
-class _Payload:
-    def __init__(self, marker):
-        self.marker = marker
-
-    def __reduce__(self):
-        return (os.system, (f"touch {self.marker}",))
+from tests.helpers.payload import Payload
 
 
 @pytest.fixture
 def evil(tmp_path):
     marker = tmp_path / "CODE_RAN"
     path = tmp_path / "evil-pose.pt"
-    torch.save({"model": _Payload(marker), "train_args": {}}, path)
+    torch.save({"model": Payload(marker), "train_args": {}}, path)
     return path, marker
 
 

@@ -163,7 +163,7 @@ def test_bad_motion_files(tmp_path):
 def test_cli_motions(tmp_path):
     import json
 
-    from tests.conftest import run_cli
+    from tests.helpers.cli import run_cli
 
     r = run_cli("avatars", "motions", "--list", "--json")
     assert r.returncode == 0, r.stderr
@@ -185,7 +185,7 @@ def test_cli_preview(tmp_path):
     import json
 
     from rangebench.video import probe
-    from tests.conftest import run_cli
+    from tests.helpers.cli import run_cli
 
     p = save_motion(tmp_path / "m.npz", generate_motion("laughing", 1, n_frames=40))
     r = run_cli("avatars", "preview", p, "--out", tmp_path / "p.mp4", "--body", "mannequin", "--size", "160", "--json")

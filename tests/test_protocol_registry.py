@@ -15,7 +15,7 @@ import pytest
 
 from rangebench import protocols
 from rangebench.errors import RangebenchError
-from tests.golden_runs import GOLDEN_PARK
+from tests.helpers.golden_runs import GOLDEN_PARK
 
 ROOT = Path(__file__).resolve().parent.parent
 

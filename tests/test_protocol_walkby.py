@@ -9,21 +9,17 @@ run manifest's ``protocol: walkby``, and it is forgotten when the tests end."""
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from test_evaluate_pipeline import TILES, _det_from_gt, _store  # noqa: E402
 
 from rangebench import protocols
 from rangebench.errors import RangebenchError
 from rangebench.evaluate.metrics import match_frames
 from rangebench.evaluate.pipeline import Scored, Tracked
 from rangebench.protocols.park import Park, matched_by_character, park_rows
-
-sys.path.insert(0, str(Path(__file__).parent))
-from evalscene import build_run  # noqa: E402
-from test_evaluate_pipeline import TILES, _det_from_gt, _store  # noqa: E402
+from tests.helpers.evalscene import build_run
 
 
 class WalkBy(protocols.Protocol):

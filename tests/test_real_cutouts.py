@@ -19,7 +19,7 @@ from rangebench.bodies.cutout import extract_photo_cutout, load_cutout
 from rangebench.env import PROJECT_ROOT
 from rangebench.errors import RangebenchError
 from rangebench.types import INTENTS, Placement
-from tests.conftest import run_cli
+from tests.helpers.cli import run_cli
 
 SHIPPED = PROJECT_ROOT / "avatars" / "cutouts"
 REAL = sorted(d for d in SHIPPED.iterdir() if (d / "meta.json").exists() and json.loads((d / "meta.json").read_text()).get("real"))

@@ -2,7 +2,6 @@
 mavplayback.py, and injected faults. Every socket binds 127.0.0.1; every loop is bounded."""
 
 import json
-import math
 import os
 import shutil
 import signal
@@ -12,14 +11,12 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from rangebench import camera, protocols
 from rangebench.errors import RangebenchError
 from rangebench.replay import ReplayConfig, detection_distances, replay
-from rangebench.runio import write_json_atomic
-from rangebench.telemetry import poses_for_frames, quantize_sample, read_tlog, write_tlog
+from rangebench.telemetry import poses_for_frames, read_tlog, write_tlog
 from rangebench.telemetry.live import (
     LOST,
     RECEIVING,
@@ -32,107 +29,8 @@ from rangebench.telemetry.live import (
     normalize_device,
     send_tlog,
 )
-from rangebench.types import TelemetrySample
-from tests.conftest import ROOT, run_cli
-
-REF = camera.GeoReference(47.3769, 8.5417)
-W, H = 640, 360
-FPS = 12.0  # frames fall between the 30 Hz telemetry samples
-# Characters standing on the ground north of the take-off point (ENU metres).
-CHARACTERS = {1: (0.0, 45.0), 2: (6.0, 60.0), 3: (-8.0, 80.0)}
-DETECTED = (1, 2)  # character 3 is never detected
-
-
-def _free_port() -> int:
-    import socket
-
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-def _udp_bound(port: int) -> bool:
-    """Whether some socket is bound to 127.0.0.1:port (read from /proc, no probing bind)."""
-    want = f"0100007F:{port:04X}"
-    try:
-        lines = Path("/proc/net/udp").read_text().splitlines()[1:]
-    except OSError:
-        return False
-    return any(ln.split()[1] == want for ln in lines)
-
-
-def _wait_bound(port: int, timeout_s: float = 30.0) -> None:
-    t = time.monotonic()
-    while time.monotonic() - t < timeout_s:
-        if _udp_bound(port):
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"nothing bound 127.0.0.1:{port} within {timeout_s} s")
-
-
-def _flight(duration_s: float, dt: float = 1 / 30) -> list[TelemetrySample]:
-    """Smooth, linear flight north-east climbing slowly, gimbal 40 deg down facing north."""
-    out = []
-    for i in range(int(round(duration_s / dt)) + 1):
-        t = i * dt
-        R = camera.camera_R_from_angles(0.0, math.radians(-40.0 + 0.5 * t), math.radians(2.0 * t))
-        lat, lon, _ = camera.enu_to_geodetic([0.4 * t, 1.0 * t, 0.0], REF.lat_deg, REF.lon_deg)
-        out.append(quantize_sample(TelemetrySample(
-            t_s=t, lat_deg=float(lat), lon_deg=float(lon), rel_alt_m=30.0 + 0.2 * t, yaw_rad=math.radians(2.0 * t),
-            gimbal_q_wxyz=tuple(camera.gimbal_quaternion_from_camera_R(R)))))
-    return out
-
-
-def make_run(folder: Path, tlog: Path, n_frames: int) -> Path:
-    """A run folder per docs/run-folder.md: poses from the tlog, a tiny H.264 composite,
-    ground truth for three characters, detections for two of them (track ids 1, 2)."""
-    from rangebench.video import VideoWriter
-
-    folder.mkdir(parents=True, exist_ok=True)
-    cam = camera.intrinsics(W, H, hfov_deg=72)
-    log = read_tlog(tlog)
-    poses = poses_for_frames(log, n_frames, FPS, REF)
-    t_s = np.arange(n_frames) / FPS
-    write_json_atomic(folder / "camera.json", {**cam.to_dict(), "geo_ref": {"lat_deg": REF.lat_deg,
-                                                                            "lon_deg": REF.lon_deg, "ground_alt_m": 0.0}})
-    np.savez(folder / "poses.npz", R_world_from_cam=np.stack([p.R_world_from_cam for p in poses]),
-             position_m=np.stack([p.position_m for p in poses]), t_s=t_s)
-    with VideoWriter(folder / "composite.mp4", FPS, W, H) as vw:
-        for i in range(n_frames):
-            vw.write(np.full((H, W, 3), 90 + i % 50, np.uint8))
-    images, anns, dets = [], [], []
-    for i, pose in enumerate(poses):
-        images.append({"id": i, "file_name": f"composite.mp4#{i}", "width": W, "height": H, "frame": i, "sequence": 0})
-        for cid, (x, y) in CHARACTERS.items():
-            foot = np.array([x, y, 0.0])
-            pr = camera.project(cam, pose, foot[None])
-            if not pr.visible[0]:
-                continue
-            u, v = pr.uv_px[0]
-            h = float(camera.person_height_px(cam, pose, foot[None])[0])
-            box = [u - 0.2 * h, v - h, 0.4 * h, h]
-            kp = [0.0] * 51
-            anns.append({"id": len(anns) + 1, "image_id": i, "category_id": 1, "bbox": box, "area": box[2] * box[3],
-                         "iscrowd": 0, "keypoints": kp, "num_keypoints": 0, "character_id": cid, "sequence": 0,
-                         "source": "avatar", "intent": "come to me",
-                         "distance_m": float(camera.slant_range_m(pose, foot[None])[0]), "foot_px": [u, v]})
-            if cid in DETECTED:
-                k = np.zeros((17, 3))
-                k[15] = k[16] = (u, v, 0.9)  # both ankles on the foot point
-                k[:15, 2] = 0.8
-                dets.append({"image_id": i, "category_id": 1, "bbox": box, "score": 0.9,
-                             "keypoints": k.reshape(-1).tolist(), "track_id": cid, "provenance": "full"})
-    write_json_atomic(folder / "ground_truth.json", {"images": images, "annotations": anns, "categories": [
-        {"id": 1, "name": "person", "keypoints": [], "skeleton": []}]})
-    write_json_atomic(folder / "detections.json", dets)
-    write_json_atomic(folder / "metrics.json", {"rows": [{"sequence": 0, "character_id": 1, "intent": "come to me",
-                                                          "intent_pred": "go away"}]})
-    write_json_atomic(folder / "manifest.json", {"protocol": "park", "scene": "test", "seed": 0, "size": [W, H],
-                                                 "fps": FPS, "n_frames": n_frames, "sequence_length": 120,
-                                                 "sequences": [{"index": 0, "frame_start": 0, "frame_stop": n_frames}]})
-    return folder
+from tests.helpers.cli import ROOT, run_cli
+from tests.helpers.replay import FPS, REF, H, W, flight, free_port, make_run, wait_bound
 
 
 def offline_track_distances(run: Path, tlog: Path, n_frames: int) -> list[dict]:
@@ -153,7 +51,7 @@ def offline_track_distances(run: Path, tlog: Path, n_frames: int) -> list[dict]:
 @pytest.fixture(scope="module")
 def flight_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("replay")
-    tlog = write_tlog(d / "flight.tlog", _flight(3.0))
+    tlog = write_tlog(d / "flight.tlog", flight(3.0))
     run = make_run(d / "run", tlog, n_frames=37)  # frames 0-3.0 s: the last one needs the last sample
     return d, tlog, run
 
@@ -243,11 +141,11 @@ def test_device_strings_bind_loopback_by_default():
 
 def test_sender_cli_to_replay_receiver_matches_offline(flight_dir):
     d, tlog, run = flight_dir
-    port = _free_port()
+    port = free_port()
     cfg = ReplayConfig(telemetry=f"udpin:127.0.0.1:{port}", until_s=40, idle_end_s=3.0, first_packet_timeout_s=40,
                        show_table=False)
     th, box = _in_thread(replay, run, cfg, protocols.get)
-    _wait_bound(port)
+    wait_bound(port)
     r = run_cli("telemetry", "send", tlog, "--to", f"udpout:127.0.0.1:{port}", "--speed", "3", "--json", timeout=60)
     assert r.returncode == 0, r.stderr
     sent = json.loads(r.stdout)
@@ -302,14 +200,14 @@ def test_replay_cli_from_tlog_file_with_rerun(flight_dir, tmp_path):
 def test_faults_loss_duplicates_garbage_and_silence(tmp_path):
     """5 s of telemetry at 1x with 20% loss, 10% duplicates, 5% swapped, garbage datagrams and a 3 s
     silence: the replay keeps going, reports stale -> receiving and the drop counts."""
-    tlog = write_tlog(tmp_path / "f.tlog", _flight(5.0))
+    tlog = write_tlog(tmp_path / "f.tlog", flight(5.0))
     run = make_run(tmp_path / "run", tlog, n_frames=61)  # frames 0-5.0 s
-    port = _free_port()
+    port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "rangebench.commands.cli", "replay", "--run", str(run), "--telemetry",
                              f"udpin:127.0.0.1:{port}", "--until-s", "40", "--idle-end-s", "5", "--json"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        _wait_bound(port)
+        wait_bound(port)
         sent = send_tlog(tlog, f"udpout:127.0.0.1:{port}", speed=1.0,
                          faults=FaultPlan(loss=0.2, duplicate=0.1, reorder=0.05, garbage_every=9,
                                          silence_s=(1.0, 3.0), seed=4))
@@ -348,15 +246,15 @@ def test_mavplayback_peer(flight_dir):
     if not player.exists():
         pytest.skip(f"{player} not found (it ships with pymavlink)")
     pytest.importorskip("tkinter", reason="mavplayback.py is a Tk program and this Python has no tkinter")
-    port = _free_port()
+    port = free_port()
     out = d / "mavplayback_run"
     shutil.copytree(run, out)
     cfg = ReplayConfig(telemetry=f"udpin:127.0.0.1:{port}", until_s=40, idle_end_s=3.0, first_packet_timeout_s=40,
                        show_table=False)
     th, box = _in_thread(replay, out, cfg, protocols.get)
-    _wait_bound(port)
+    wait_bound(port)
     proc = subprocess.Popen([xvfb, "-a", "timeout", "30", sys.executable, str(player), "--out", f"127.0.0.1:{port}",
-                             "--fgout", f"127.0.0.1:{_free_port()}", str(tlog)], cwd=d,
+                             "--fgout", f"127.0.0.1:{free_port()}", str(tlog)], cwd=d,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
         th.join(40)
@@ -427,8 +325,8 @@ def test_tcp_link(tmp_path):
     """tcpin: listener + tcp: sender (pymavlink's stream parser path)."""
     from rangebench.telemetry.live import MavlinkSource
 
-    tlog = write_tlog(tmp_path / "t.tlog", _flight(0.5))
-    port = _free_port()
+    tlog = write_tlog(tmp_path / "t.tlog", flight(0.5))
+    port = free_port()
     src = MavlinkSource(f"tcpin:127.0.0.1:{port}")
     try:
         th, box = _in_thread(send_tlog, tlog, f"tcp:127.0.0.1:{port}", speed=10)
@@ -453,7 +351,7 @@ def test_serial_link_on_a_pty(tmp_path):
     master, slave = os.openpty()
     src = MavlinkSource(f"{os.ttyname(slave)},115200")
     try:
-        data = encode_tlog(_flight(0.2))
+        data = encode_tlog(flight(0.2))
         recs = mv.frame_tlog(data).records
         os.write(master, b"\x00garbage\xfd\x05" + b"".join(bytes(r.msg.get_msgbuf()) for r in recs))
         msgs, t0 = [], time.monotonic()

@@ -201,7 +201,7 @@ def _no_cuda() -> bool:
 
 @pytest.mark.skipif(not _no_cuda(), reason="this machine has a CUDA device: the no-GPU error does not apply")
 def test_eval_device_cuda_without_a_gpu_is_one_line_before_any_work(tmp_path):
-    from conftest import run_cli
+    from tests.helpers.cli import run_cli
 
     run = tmp_path / "run"
     run.mkdir()
@@ -304,10 +304,9 @@ def test_killed_render_resumes_with_its_finished_ranges_and_is_byte_identical(sc
     import subprocess
     import sys
 
-    from conftest import ROOT
-
     from rangebench.scenes import load_scene_config, open_scene, procedural
     from rangebench.scenes.catalog import is_rendered, scene_folder, units_folder
+    from tests.helpers.cli import ROOT
 
     root = scene_env["root"] / "resume"
     folder = scene_folder(load_scene_config(scene_env["cfg"]), SIZE, FRAMES, root)

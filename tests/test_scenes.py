@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tests.conftest import run_cli
+from tests.helpers.cli import run_cli
 
 TINY = """
 name: tiny

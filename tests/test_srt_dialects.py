@@ -14,7 +14,7 @@ import pytest
 from rangebench import camera, protocols
 from rangebench.errors import RangebenchError
 from rangebench.telemetry import load_telemetry, parse_srt
-from tests.conftest import run_cli
+from tests.helpers.cli import run_cli
 
 REF = camera.GeoReference(0.0, 0.0, 0.0)
 

@@ -9,8 +9,8 @@ import pytest
 
 from rangebench.errors import RangebenchError
 from rangebench.study import MIN_WINDOW_M, next_window
-from tests.conftest import run_cli
-from tests.golden_runs import GOLDEN_PARK
+from tests.helpers.cli import run_cli
+from tests.helpers.golden_runs import GOLDEN_PARK
 
 # the golden Park scene with 30-frame sequences: a study step is one short sequence
 SMALL_PARK = GOLDEN_PARK.replace("name: goldenpark", "name: studypark").replace("sequence_length: 60",

@@ -19,7 +19,7 @@ from rangebench.telemetry import (
 )
 from rangebench.telemetry import mavlink as mv
 from rangebench.types import TelemetrySample
-from tests.conftest import run_cli
+from tests.helpers.cli import run_cli
 
 REF = camera.GeoReference(47.3769, 8.5417)
 

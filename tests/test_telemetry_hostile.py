@@ -15,35 +15,17 @@ from hypothesis import strategies as st
 from rangebench.errors import RangebenchError
 from rangebench.telemetry import encode_tlog, parse_srt, read_tlog, write_tlog
 from rangebench.telemetry import mavlink as mv
-from rangebench.telemetry.hostile import mutate_srt, mutate_tlog, repack
+from rangebench.telemetry.hostile import mutate_srt, mutate_tlog
 from rangebench.telemetry.tlog import records_to_log
 from rangebench.types import TelemetrySample
-from tests.conftest import ROOT, run_cli
+from tests.helpers.cli import ROOT, run_cli
+from tests.helpers.mavlink_bytes import with_fields
 
 
 def _samples(n=20, dt=0.1):
     return [TelemetrySample(t_s=i * dt, lat_deg=47.3769 + 1e-5 * i, lon_deg=8.5417, rel_alt_m=40.0 + 0.1 * i,
                             yaw_rad=0.2, gimbal_q_wxyz=(0.7071, 0.0, -0.7071, 0.0), terrain_alt_m=38.0)
             for i in range(n)]
-
-
-def with_fields(buf: bytes, edits: list[tuple[str, int, str, object]]) -> bytes:
-    """Tlog bytes where the k-th message of a type gets a field value, re-packed with a
-    valid checksum: ``edits`` = [(type, k, field, value)]."""
-    fr = mv.frame_tlog(buf)
-    seen: dict[str, int] = {}
-    out = bytearray()
-    for r in fr.records:
-        typ = r.msg.get_type()
-        k = seen[typ] = seen.get(typ, -1) + 1
-        pkt = bytes(r.msg.get_msgbuf())
-        for t_, k_, field, value in edits:
-            if t_ == typ and k_ == k:
-                m = mv.new_decoder().decode(bytearray(pkt))
-                setattr(m, field, value)
-                pkt = repack(m)
-        out += mv.tlog_record(r.t_us, pkt)
-    return bytes(out)
 
 
 def test_hostile_values_are_skipped_counted_and_named(tmp_path):
@@ -137,20 +119,20 @@ def test_live_replay_runs_through_hostile_packets(tmp_path):
     """A live UDP link carrying packets with yaw = inf and lat = 214.7 deg: the replay keeps
     going, places every frame and names the bad values in replay.json."""
     from rangebench.telemetry.live import send_tlog
-    from tests.test_replay import _flight, _free_port, _wait_bound, make_run
+    from tests.helpers.replay import flight, free_port, make_run, wait_bound
 
-    clean = write_tlog(tmp_path / "clean.tlog", _flight(2.0))
+    clean = write_tlog(tmp_path / "clean.tlog", flight(2.0))
     run = make_run(tmp_path / "run", clean, n_frames=25)
     hostile = tmp_path / "hostile.tlog"
     hostile.write_bytes(with_fields(clean.read_bytes(), [("ATTITUDE", 10, "yaw", math.inf),
                                                          ("GLOBAL_POSITION_INT", 20, "lat", 2**31 - 1)]))
     (run / "replay.json").write_text('{"old": true}')
-    port = _free_port()
+    port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "rangebench.commands.cli", "replay", "--run", str(run), "--telemetry",
                              f"udpin:127.0.0.1:{port}", "--until-s", "30", "--idle-end-s", "2", "--json"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        _wait_bound(port)
+        wait_bound(port)
         send_tlog(hostile, f"udpout:127.0.0.1:{port}", speed=2.0)
         out, err = proc.communicate(timeout=40)
     finally:

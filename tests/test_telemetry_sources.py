@@ -12,7 +12,7 @@ from rangebench.errors import RangebenchError
 from rangebench.telemetry import load_telemetry, read_tlog, write_tlog
 from rangebench.telemetry import mavlink as mv
 from rangebench.types import TelemetrySample
-from tests.conftest import run_cli
+from tests.helpers.cli import run_cli
 
 T0_US = 1_700_000_000_000_000
 DOWN, FORWARD = mv.MAV_SENSOR_ROTATION_PITCH_270, 0
@@ -68,7 +68,7 @@ def test_rangefinder_is_height_only_pointing_down_and_agreeing_with_the_baromete
         "error: --height-source: expected one of auto, baro, gps, rangefinder, got 'sonar'")
 
 
-def _flight(n=10, dt=0.1):
+def flight(n=10, dt=0.1):
     return [TelemetrySample(t_s=k * dt, lat_deg=47.0 + 1e-6 * k, lon_deg=8.0, rel_alt_m=30.0 + 0.1 * k)
             for k in range(n)]
 
@@ -76,7 +76,7 @@ def _flight(n=10, dt=0.1):
 def test_tlog_position_going_back_is_reported_not_resorted(tmp_path):
     from rangebench.telemetry.hostile import repack
 
-    p = write_tlog(tmp_path / "f.tlog", _flight())
+    p = write_tlog(tmp_path / "f.tlog", flight())
     fr = mv.frame_tlog(p.read_bytes())
     out = b""
     for r in fr.records:  # the position at 0.7 s stamped 1.5 s earlier
@@ -91,7 +91,7 @@ def test_tlog_position_going_back_is_reported_not_resorted(tmp_path):
 
 
 def test_tlog_concatenated_twice_is_a_time_restart(tmp_path):
-    p = write_tlog(tmp_path / "f.tlog", _flight())
+    p = write_tlog(tmp_path / "f.tlog", flight())
     once = read_tlog(p)
     p2 = tmp_path / "twice.tlog"
     p2.write_bytes(p.read_bytes() * 2)
@@ -109,9 +109,9 @@ def test_replay_keeps_its_height_through_a_no_return(tmp_path):
     the barometric height (was 655 m from that packet on); --altitude-m replaces it and
     replay.json says so."""
     from rangebench.replay import ReplayConfig, replay
-    from tests.test_replay import make_run
+    from tests.helpers.replay import make_run
 
-    samples = [s for s in _flight(n=31, dt=1 / 30)]
+    samples = [s for s in flight(n=31, dt=1 / 30)]
     p = write_tlog(tmp_path / "f.tlog", samples)
     fr = mv.frame_tlog(p.read_bytes())
     enc = mv.new_encoder(1, 1)

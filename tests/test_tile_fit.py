@@ -11,9 +11,8 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from evalscene import H, W, build_run  # noqa: E402
-
 from rangebench import protocols
+from tests.helpers.evalscene import H, W, build_run
 
 # The uniform grids on the 640x384 frame, written out by hand (neighbours overlap by at
 # least the overlap, the last column / row flush with the edge).

@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.helpers.cli import ROOT
 
 ENCODE = """
 import os, sys
@@ -66,7 +66,7 @@ if cpus != "all":
 root = Path(sys.argv[1])
 root.mkdir(parents=True)
 os.environ["RANGEBENCH_FOOTAGE"] = str(root / "footage")
-from tests import golden_runs as G
+from tests.helpers import golden_runs as G
 G.write_scenes(root)
 G.place(root, "resort")
 """

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from rangebench import protocols
 
-GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
+GOLDEN_DIR = Path(__file__).resolve().parent.parent / "golden"
 PROTOCOLS = ("park", "resort")
 # keys of metrics.json that say how long, where or with what versions, not what was measured
 VOLATILE = {"timings", "run", "outputs"}
