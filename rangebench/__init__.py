@@ -19,7 +19,7 @@ _API = {
     "place_run": "rangebench.api", "eval_run": "rangebench.api", "open_run": "rangebench.api",
     "PlaceResult": "rangebench.api", "EvalReport": "rangebench.api", "SeriesRange": "rangebench.api",
     "Run": "rangebench.api",
-    "PlaceConfig": "rangebench.place.config", "EvalOptions": "rangebench.evaluate.pipeline",
+    "PlaceConfig": "rangebench.place.config", "EvalOptions": "rangebench.evaluate.options",
     "DetectorConfig": "rangebench.detect.backend", "TileConfig": "rangebench.detect.tiling",
     "AdaptiveConfig": "rangebench.detect.adaptive", "RangebenchError": "rangebench.errors",
 }
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from rangebench.detect.backend import DetectorConfig
     from rangebench.detect.tiling import TileConfig
     from rangebench.errors import RangebenchError
-    from rangebench.evaluate.pipeline import EvalOptions
+    from rangebench.evaluate.options import EvalOptions
     from rangebench.place.config import PlaceConfig
 
 

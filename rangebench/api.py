@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, Iterator, Mapping
 from rangebench import progress
 
 if TYPE_CHECKING:
-    from rangebench.evaluate.pipeline import EvalOptions
+    from rangebench.evaluate.options import EvalOptions
     from rangebench.place.config import PlaceConfig
     from rangebench.runfolder.read import RunFolder
 

@@ -176,7 +176,7 @@ def test_broken_run_folders_name_the_file(tmp_path, edit, message):
 
 
 def test_stride_note():
-    from rangebench.evaluate.pipeline import stride_note
+    from rangebench.evaluate.report import stride_note
 
     assert [stride_note(k) for k in (1, 2, 3, 4, 11, 12, 21, 22)] == [
         "every frame evaluated"] + [f"every {k} frame evaluated" for k in ("2nd", "3rd", "4th", "11th", "12th", "21st", "22nd")]

@@ -148,7 +148,7 @@ def pose_foot_v(cam, pose, distance_m):
 
 def test_intent_scoring_skips_static_cutouts():
     from rangebench.evaluate.metrics import bin_table
-    from rangebench.evaluate.pipeline import _static_footnote
+    from rangebench.evaluate.report import static_footnote
     from rangebench.intent import load_classifier, sequence_intent
     from rangebench.intent.annotate import apply_intent
     from rangebench.types import STATIC_NOTE
@@ -180,7 +180,7 @@ def test_intent_scoring_skips_static_cutouts():
     assert by["avatar"]["intent_coverage"] == 0.0 and by["real cutout"]["n_intent"] == 0
     assert math.isnan(by["real cutout"]["intent_coverage"]) and by["real cutout"]["n_intent_abstained"] == 0
     assert math.isnan(by["real cutout"]["intent_accuracy"])
-    assert _static_footnote(rows) == "real cutouts are static photos (no motion): not scored for intent"
+    assert static_footnote(rows) == "real cutouts are static photos (no motion): not scored for intent"
 
 
 def test_elevation_split_bins_rows_by_view_elevation():

@@ -94,7 +94,7 @@ def test_the_intent_panel_draws_both_rates_and_says_why_one_is_missing():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rangebench.evaluate.pipeline import _plain
+    from rangebench.detect.run_sweep import plain as _plain
     from rangebench.viz.figures import signalling_overlay
 
     cut = [_row(20 + k, 10 + k, "dancing", "dancing", source="real cutout") for k in range(3)]

@@ -20,8 +20,9 @@ import json
 import logging
 import shutil
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -344,24 +345,46 @@ def adaptive_tiler(run, det_cfg, tile_cfg, tiling):
                      warn=progress.message)
 
 
+@dataclass(frozen=True)
+class Detections:
+    """The detections stage of eval: the evaluated frames' detections (``by_frame``), the
+    cache ``key`` they are stored under, their ``source`` (``{"kind": "sweep" | "cache"}``
+    or ``{"kind": "file", "file", "sha256"}``), the sweep's per-unit timings (``scale``,
+    None unless swept on workers) and the adaptive ``tiler`` (None: the uniform grid)."""
+
+    key: dict
+    by_frame: dict[int, PoseDetections]
+    source: dict
+    scale: dict | None = None
+    tiler: Any = None
+
+    @property
+    def kind(self) -> str:
+        return self.source["kind"]
+
+    @property
+    def cached(self) -> bool:
+        """Not swept by this eval (the run's cache or a given file)."""
+        return self.kind != "sweep"
+
+
 def run_detections(run, det_cfg, tile_cfg, frames: list[int], *, stride: int = 1, tiling=None,
-                   detections_file: Path | None = None, reuse: bool = True, workers=None, show_progress: bool = False):
-    """(cache key, detections, source, per-unit timings or None, adaptive tiler or None) of
-    the evaluated ``frames``: from ``detections_file``, the run's cache (same key; ``reuse``)
-    or a sweep. ``source``: ``{"kind": "sweep" | "cache"}`` or ``{"kind": "file", "file",
-    "sha256"}``."""
+                   detections_file: Path | None = None, reuse: bool = True, workers=None,
+                   show_progress: bool = False) -> Detections:
+    """The ``Detections`` of the evaluated ``frames``: from ``detections_file``, the run's
+    cache (same key; ``reuse``) or a sweep."""
     if detections_file is not None:
         key = file_source(Path(detections_file), run, int(stride))
         source = {"kind": "file", "file": key["detections_file"], "sha256": key["sha256"]}
-        return key, file_detections(Path(detections_file), run, frames), source, None, None
+        return Detections(key, file_detections(Path(detections_file), run, frames), source)
     key = detector_key(det_cfg, tile_cfg, int(stride), run, tiling)
     tiler = adaptive_tiler(run, det_cfg, tile_cfg, tiling)
     dets = cached_detections(run, key, frames) if reuse else None
     if dets is not None:
-        return key, dets, {"kind": "cache"}, None, tiler
+        return Detections(key, dets, {"kind": "cache"}, None, tiler)
     dets, scale = sweep_frames(run, det_cfg, tile_cfg, frames, key, tiler, tiling=tiling, workers=workers,
                                show_progress=show_progress)
-    return key, dets, {"kind": "sweep"}, scale, tiler
+    return Detections(key, dets, {"kind": "sweep"}, scale, tiler)
 
 
 def sweep_frames(run, det_cfg, tile_cfg, frames: list[int], key: dict, tiler=None, *, tiling=None, workers=None,
