@@ -193,6 +193,22 @@ def test_bad_options():
         run_eval(EvalOptions(run=Path("/nonexistent/run"), bins="ten", rerun=False, progress=False), protocols.get)
 
 
+def test_eval_options_fields_are_typed():
+    """The detector, tile, tiling and worker options name their config types (resolvable
+    at run time: no import cycle), and the defaults come from those types."""
+    import typing
+
+    from rangebench.detect.adaptive import AdaptiveConfig
+    from rangebench.schedule import Workers
+
+    hints = typing.get_type_hints(EvalOptions)
+    assert hints["detector"] == DetectorConfig | None and hints["tiles"] == TileConfig | None
+    assert hints["tiling"] == AdaptiveConfig | None and hints["workers"] == Workers | None
+    opts = EvalOptions(run=Path("x"), stride=3)
+    assert opts.detector_config == DetectorConfig() and opts.tile_config == TileConfig()
+    assert opts.frames(10) == [0, 3, 6, 9]
+
+
 def test_intent_annotation_says_why_it_did_not_run():
     """``intent.annotate`` (eval's intent stage) leaves the rows alone and says why when
     it is off or the frames are strided."""

@@ -8,21 +8,26 @@ from pathlib import Path
 import numpy as np
 
 from rangebench.binning import parse_bins
+from rangebench.detect.adaptive import AdaptiveConfig
+from rangebench.detect.backend import DetectorConfig
+from rangebench.detect.tiling import TileConfig
 from rangebench.errors import RangebenchError, field_error, file_error
 from rangebench.evaluate.matching import IOU_MATCH
 from rangebench.protocols.catalog import names as protocol_names
+from rangebench.schedule import Workers
 
 
 @dataclass(frozen=True)
 class EvalOptions:
-    """Everything ``rangebench eval`` can be told. ``detector`` / ``tiles`` are the
-    detect module's ``DetectorConfig`` / ``TileConfig`` (None: their defaults)."""
+    """Everything ``rangebench eval`` can be told. ``detector`` / ``tiles``: the detector
+    and the uniform tile grid (None: their defaults, ``detector_config`` /
+    ``tile_config``); ``tiling``: adaptive layouts (None: the uniform grid)."""
 
     run: Path
     bins: str = "10m"
-    detector: object = None
-    tiles: object = None
-    tiling: object = None  # None: the uniform grid; a detect.adaptive.AdaptiveConfig: adaptive layouts
+    detector: DetectorConfig | None = None
+    tiles: TileConfig | None = None
+    tiling: AdaptiveConfig | None = None
     stride: int = 1
     protocol: str | None = None  # None: the run's manifest says
     intent_model: str | None = None
@@ -33,7 +38,7 @@ class EvalOptions:
     n_boot: int = 1000
     reuse_detections: bool = True
     progress: bool = True
-    workers: object = None  # rangebench.schedule.Workers: sweep frame ranges in parallel (None: serially)
+    workers: Workers | None = None  # sweep frame ranges in parallel (None: serially)
     # a COCO results file (an earlier eval's detections.json of this run, e.g. a frozen
     # golden one) evaluated instead of a sweep: no detector runs; metrics.json and
     # eval_manifest.json name it and its sha256 under detections_source
@@ -48,17 +53,13 @@ class EvalOptions:
             raise RangebenchError(f"protocol: expected one of {', '.join(protocol_names())}, got {self.protocol!r}")
 
     @property
-    def detector_config(self):
+    def detector_config(self) -> DetectorConfig:
         """``detector``, or the default ``DetectorConfig``."""
-        from rangebench.detect import DetectorConfig
-
         return self.detector or DetectorConfig()
 
     @property
-    def tile_config(self):
+    def tile_config(self) -> TileConfig:
         """``tiles``, or the default ``TileConfig``."""
-        from rangebench.detect import TileConfig
-
         return self.tiles or TileConfig()
 
     @property
