@@ -127,6 +127,51 @@ class Workers:
 SERIAL = Workers()
 
 
+@dataclass(frozen=True)
+class UnitFiles:
+    """The folder of a resumable job's unit files (render ranges, place segments, sweep
+    frame ranges): each unit writes its own files there atomically, and a unit is
+    finished when all of its files exist, so a killed job resumes with the others.
+    ``running``: where ``run_units`` writes each attempt's pid marker; ``key_file``: the
+    record of what the unit files are made from."""
+
+    folder: Path
+    running_name: str = "running"
+    key_file: str = "key.json"
+
+    @property
+    def running(self) -> Path:
+        return self.folder / self.running_name
+
+    def open(self, key: dict | None = None) -> "UnitFiles":
+        """Create the folder and record ``key`` (what the unit files are made from) in
+        ``key_file`` when given."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        if key is not None:
+            from rangebench.runio import write_json_atomic
+
+            write_json_atomic(self.folder / self.key_file, key)
+        return self
+
+    def path(self, name: str) -> Path:
+        return self.folder / name
+
+    def finished(self, *names: str | Path) -> bool:
+        """Whether every one of a unit's files (names in the folder, or paths) exists."""
+        return self.folder.is_dir() and all((self.folder / n).exists() for n in names)
+
+    def todo(self, units: Sequence[Any], files_of: Callable[[Any], Sequence[str | Path]]) -> list:
+        """The ``units`` (``Unit`` s, place ``Job`` s, ...) not finished, in order
+        (``files_of(unit)``: its files)."""
+        return [u for u in units if not self.finished(*files_of(u))]
+
+    def clear(self) -> None:
+        """Remove the folder once the job's output holds the units."""
+        import shutil
+
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
 def worker_threads() -> int | None:
     """Threads this worker may use (set by the scheduler in workers; None outside one)."""
     v = os.environ.get(THREADS_ENV)

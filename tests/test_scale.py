@@ -18,7 +18,7 @@ import pytest
 
 from rangebench import protocols
 from rangebench.errors import RangebenchError
-from rangebench.schedule import Unit, UnitFailed, Workers, ray_available, run_units, running_marker
+from rangebench.schedule import Unit, UnitFailed, UnitFiles, Workers, ray_available, run_units, running_marker
 
 TINY = """
 name: scalepark
@@ -127,6 +127,21 @@ def _kill_when_started(running_dir, key, delay_s=0.5, attempt=1, timeout_s=60):
     t = threading.Thread(target=watch, daemon=True)
     t.start()
     return t, out
+
+
+def test_unit_files_resume_only_the_units_with_a_missing_file(tmp_path):
+    """The store render, place and sweep share: a unit is finished when all its files
+    are there; open() records the key; clear() removes the folder."""
+    store = UnitFiles(tmp_path / "units", key_file="run.json").open({"fingerprint": "abc"})
+    assert (tmp_path / "units" / "run.json").read_text().count("abc") == 1
+    units = [Unit(f"u{k}", len, (str(store.path(f"u{k}.npy")),)) for k in range(3)]
+    files = lambda u: (u.args[0], Path(u.args[0]).with_suffix(".json"))  # noqa: E731
+    for name in ("u0.npy", "u0.json", "u1.npy", "u2.json"):  # u1 and u2 were cut short
+        store.path(name).write_text("x")
+    assert [u.key for u in store.todo(units, files)] == ["u1", "u2"]
+    assert store.running == tmp_path / "units" / "running"
+    store.clear()
+    assert not (tmp_path / "units").exists() and [u.key for u in store.todo(units, files)] == ["u0", "u1", "u2"]
 
 
 def test_killed_worker_unit_is_redone(tmp_path):

@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import shutil
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -147,9 +146,18 @@ def worker_detector_device(det_cfg):
     return replace(det_cfg, device=device_for_worker(det_cfg.device, worker_index(), cuda_device_count()))
 
 
-def _key_dir(run_path: Path, key: dict) -> Path:
+def _unit_files(run_path: Path, key: dict):
+    """The sweep's ``schedule.UnitFiles`` for detections of ``key`` (its digest names the
+    folder; ``key.json`` says what its unit files were swept with)."""
+    from rangebench.schedule import UnitFiles
+
     digest = hashlib.sha256(runio.to_json(key, indent=None).encode()).hexdigest()[:16]
-    return run_path / SWEEP_DIR / digest
+    return UnitFiles(Path(run_path) / SWEEP_DIR / digest).open(key)
+
+
+def _unit_file(unit) -> tuple[str]:
+    """A sweep unit's one file (its last argument)."""
+    return (unit.args[-1],)
 
 
 def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path, exported: str | None = None,
@@ -178,16 +186,14 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
     scale-out record: workers, per-unit timings, units reused)."""
     from rangebench.schedule import run_units
 
-    unit_dir = _key_dir(run.path, key)
-    unit_dir.mkdir(parents=True, exist_ok=True)
-    runio.write_json_atomic(unit_dir / "key.json", key)  # what these unit files were swept with
+    store = _unit_files(run.path, key)
     exported = None
     if det_cfg.precision == "int8":  # quantised once here, on all the run's clips, not by each worker
         from rangebench.detect.int8 import int8_model
 
         exported = str(int8_model(det_cfg, [c.path for c in run.clips], tile_cfg)[0])
-    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir, exported, tiling)
-    todo = [u for u in units if not Path(u.args[-1]).exists()]
+    units = sweep_units(run, det_cfg, tile_cfg, frames, store.folder, exported, tiling)
+    todo = store.todo(units, _unit_file)
     label = f"sweep on {workers.label()}"
     with progress.task(f"{label} (0/{len(todo)} units)", total=len(frames), enabled=show_progress) as bar:
         bar.skip(sum(u.n_frames for u in units) - sum(u.n_frames for u in todo))
@@ -198,7 +204,7 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
             bar.update(description=f"{label} ({len(finished)}/{len(todo)} units)")
             bar.advance(r.n_frames)
 
-        results = run_units(todo, workers, on_done=on_done, running_dir=unit_dir / "running")
+        results = run_units(todo, workers, on_done=on_done, running_dir=store.running)
     dets: dict[int, PoseDetections] = {}
     for u in units:  # unit order = frame order
         dets.update(load_detections(Path(u.args[-1])))
@@ -219,11 +225,9 @@ def sweep_serial(run, det_cfg, tile_cfg, frames: list[int], key: dict, show_prog
     Returns detections by frame."""
     from rangebench.detect import sweep_video
 
-    unit_dir = _key_dir(run.path, key)
-    unit_dir.mkdir(parents=True, exist_ok=True)
-    runio.write_json_atomic(unit_dir / "key.json", key)
-    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir)
-    todo = [u for u in units if not Path(u.args[-1]).exists()]
+    store = _unit_files(run.path, key)
+    units = sweep_units(run, det_cfg, tile_cfg, frames, store.folder)
+    todo = store.todo(units, _unit_file)
     for clip in run.clips:
         mine = [u for u in todo if u.args[2] == str(clip.path)]
         if not mine:
@@ -258,7 +262,9 @@ def sweep_serial(run, det_cfg, tile_cfg, frames: list[int], key: dict, show_prog
 
 def clear_units(run_path: Path) -> None:
     """Remove the unit files once ``detections.json`` holds them."""
-    shutil.rmtree(Path(run_path) / SWEEP_DIR, ignore_errors=True)
+    from rangebench.schedule import UnitFiles
+
+    UnitFiles(Path(run_path) / SWEEP_DIR).clear()
 
 
 # ----------------------------------------------------------------------------- cache, file, dispatch

@@ -9,8 +9,10 @@ from typing import Callable
 from rangebench import runio
 from rangebench.place.placer import Placer
 from rangebench.protocols.base import Job, PlacePlan
+from rangebench.schedule import UnitFiles
 
-__all__ = ["Job", "PlacePlan", "job_done", "render_job"]  # Job and PlacePlan: the contract's (protocols.base)
+# Job and PlacePlan: the contract's (protocols.base)
+__all__ = ["Job", "PlacePlan", "job_done", "job_files", "render_job", "segment_files"]
 
 
 def render_job(placer: Placer, job: Job, seg: Path, debug: Callable | None = None,
@@ -23,5 +25,16 @@ def render_job(placer: Placer, job: Job, seg: Path, debug: Callable | None = Non
     runio.write_json_atomic(seg / f"{job.name}.json", part, indent=None)
 
 
+def segment_files(seg: Path) -> UnitFiles:
+    """The place segments as unit files: one job each, ``run.json`` recording the config
+    they are composited from, the workers' pid markers in ``.running``."""
+    return UnitFiles(Path(seg), running_name=".running", key_file="run.json")
+
+
+def job_files(job: Job) -> tuple[str, str]:
+    """A job's segment and its ground-truth part (both there: the job is done)."""
+    return f"{job.name}.json", f"{job.name}.mp4"
+
+
 def job_done(job: Job, seg: Path) -> bool:
-    return (seg / f"{job.name}.json").exists() and (seg / f"{job.name}.mp4").exists()
+    return segment_files(seg).finished(*job_files(job))

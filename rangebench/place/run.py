@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import shutil
 import time
 from pathlib import Path
 from typing import Callable
@@ -24,7 +23,7 @@ from rangebench import runfolder as rf
 from rangebench.errors import RangebenchError, field_error
 from rangebench.place.config import PlaceConfig
 from rangebench.place.finish import finish_run
-from rangebench.place.jobs import Job, PlacePlan, job_done, render_job
+from rangebench.place.jobs import Job, PlacePlan, job_done, job_files, render_job, segment_files
 from rangebench.place.placer import Placer
 from rangebench.protocols.base import Protocol
 
@@ -171,9 +170,7 @@ def _place_locked(cfg: PlaceConfig, folder: Path, t0: float, scfg, scene, protoc
         if cfg.cutouts and not cutouts:
             raise field_error("cutout_source", f"{cfg.cutout_source}: no such cutouts in {cutouts_root()}")
     plan = protocol.plan(scene, cfg, cutouts)  # before any file: a scene that cannot be placed on leaves none
-    seg = folder / SEGMENTS
-    seg.mkdir(parents=True, exist_ok=True)
-    runio.write_json_atomic(seg / "run.json", {"fingerprint": cfg.fingerprint(), "config": cfg.to_dict()})
+    seg = segment_files(folder / SEGMENTS).open({"fingerprint": cfg.fingerprint(), "config": cfg.to_dict()}).folder
     if workers is not None and workers.parallel:
         timings.update(_render_jobs_sharded(scene, cfg, cutouts, plan.jobs, seg, workers, show_progress))
     else:
@@ -211,7 +208,7 @@ def _render_jobs_sharded(scene, cfg: PlaceConfig, cutouts: list[dict], jobs: lis
     """The jobs not finished yet, on ``workers``; returns the timings (with per-unit rows)."""
     from rangebench.place.shard import place_jobs
 
-    todo = [j for j in jobs if not job_done(j, seg)]
+    todo = segment_files(seg).todo(jobs, job_files)
     t0 = time.perf_counter()
     label = f"place {scene.name} on {workers.label()}"
     with progress.task(f"{label} (0/{len(todo)} jobs)", total=sum(j.n_frames for j in jobs),
@@ -250,7 +247,7 @@ def finalize(folder: Path, cfg: PlaceConfig, scene, protocol, plan: PlacePlan, t
     summary = finish_run(folder, cfg, scene, protocol.name, plan.frame_to_scene, images, anns, plan.placements,
                          plan.sequences, timings, extra=protocol.manifest_extra(plan, anns) or None, videos=videos,
                          warn_empty_bins=protocol.stratified_by_distance)
-    shutil.rmtree(seg, ignore_errors=True)
+    segment_files(seg).clear()
     return summary
 
 

@@ -73,6 +73,7 @@ def place_jobs(scene, cfg, cutouts: list[dict], todo: list, seg: Path, workers,
                advance: Callable[[int], None] | None = None) -> dict:
     """Composite the ``todo`` jobs on ``workers``; returns the summed ``stage_s``, ``cpu_s``,
     the frames done and the per-unit timing rows (in job order)."""
+    from rangebench.place.jobs import segment_files
     from rangebench.schedule import Unit, run_units
 
     spec = scene_spec(scene)
@@ -88,6 +89,6 @@ def place_jobs(scene, cfg, cutouts: list[dict], todo: list, seg: Path, workers,
         if advance is not None:
             advance(r.n_frames)
 
-    results = run_units(units, workers, on_done=on_done, running_dir=seg / ".running")
+    results = run_units(units, workers, on_done=on_done, running_dir=segment_files(seg).running)
     return {"stage_s": stage, "cpu_s": cpu[0], "frames": sum(u.n_frames for u in units),
             "units": [{**r.timing(), "setup_s": round(r.value["setup_s"], 3)} for r in results]}

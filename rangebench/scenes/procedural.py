@@ -517,11 +517,20 @@ def _size_of(job: _RenderJob):
     return None if job.cam is job.cam_full else (job.cam.width_px, job.cam.height_px)
 
 
+def _unit_files(unit) -> tuple[str, str]:
+    """A render unit's raw frames (``.npy``) and its record (``.json``, written last)."""
+    npy = Path(unit.args[-1])
+    return str(npy), str(npy.with_suffix(".json"))
+
+
 def finished_units(unit_dir: Path | None) -> list[Path]:
     """The ``.json`` records of the units finished in ``unit_dir`` (each beside its ``.npy``)."""
+    from rangebench.schedule import UnitFiles
+
     if unit_dir is None or not Path(unit_dir).is_dir():
         return []
-    return [j for j in sorted(Path(unit_dir).glob("frames_*.json")) if j.with_suffix(".npy").exists()]
+    store = UnitFiles(Path(unit_dir))
+    return [j for j in sorted(store.folder.glob("frames_*.json")) if store.finished(j, j.with_suffix(".npy"))]
 
 
 def _unit_record(value: dict) -> dict:
@@ -572,12 +581,13 @@ def render_frame_range(cfg, size, n_frames: int, start: int, stop: int, out_path
 
 def _reused_units(units: list, unit_dir: Path) -> dict[int, dict]:
     """Unit index -> value of the units a killed render of the same footage finished."""
-    done = {j.name for j in finished_units(unit_dir)}
+    from rangebench.schedule import UnitFiles
+
+    store = UnitFiles(Path(unit_dir))
     out = {}
     for k, u in enumerate(units):
-        rec = Path(u.args[-1]).with_suffix(".json")
-        if rec.name in done:
-            value = _unit_value(json.loads(rec.read_text()))
+        if store.finished(*_unit_files(u)):
+            value = _unit_value(json.loads(Path(_unit_files(u)[1]).read_text()))
             if (value["start"], value["stop"]) == u.args[3:5]:  # not a range of another unit size
                 out[k] = value
     return out
@@ -599,12 +609,12 @@ def _room_to_keep(job: _RenderJob, unit_dir: Path) -> bool:
 def _render_sharded(job: _RenderJob, folder: Path, workers, bar, unit_dir: Path | None = None) -> dict:
     """Workers render frame ranges; this process encodes them in frame order as they
     arrive. Ranges finished in ``unit_dir`` by an earlier, killed render are reused."""
-    from rangebench.schedule import run_units
+    from rangebench.schedule import UnitFiles, run_units
 
     keep = unit_dir is not None
-    unit_dir = Path(unit_dir) if keep else folder / ".units"
-    unit_dir.mkdir(parents=True, exist_ok=True)
-    shutil.rmtree(unit_dir / "running", ignore_errors=True)  # a killed render's pid markers
+    store = UnitFiles(Path(unit_dir) if keep else folder / ".units").open()
+    unit_dir = store.folder
+    shutil.rmtree(store.running, ignore_errors=True)  # a killed render's pid markers
     units = render_units(job, unit_dir)
     done = _reused_units(units, unit_dir)
     keep = keep and _room_to_keep(job, unit_dir)
@@ -632,7 +642,7 @@ def _render_sharded(job: _RenderJob, folder: Path, workers, bar, unit_dir: Path 
             bar.advance(r.n_frames)
             encoder.encode_ready()
 
-        run_units(todo, workers, on_done=on_done, running_dir=unit_dir / "running")
+        run_units(todo, workers, on_done=on_done, running_dir=store.running)
     if workers.parallel:
         side.join()
     for k in range(len(units)):  # unit order: the same lists as a serial render
@@ -640,7 +650,7 @@ def _render_sharded(job: _RenderJob, folder: Path, workers, bar, unit_dir: Path 
         acc["stats"].extend(values[k]["stats"])
     acc["units"].sort(key=lambda row: order[row["unit"]])
     if not keep:
-        shutil.rmtree(unit_dir, ignore_errors=True)
+        store.clear()
     return acc
 
 
