@@ -173,7 +173,7 @@ def test_broken_run_folders_name_the_file(tmp_path, edit, message):
 
 
 def test_stride_note():
-    from rangebench.evaluate.pipeline import stride_note
+    from rangebench.evaluate.report import stride_note
 
     assert [stride_note(k) for k in (1, 2, 3, 4, 11, 12, 21, 22)] == [
         "every frame evaluated"] + [f"every {k} frame evaluated" for k in ("2nd", "3rd", "4th", "11th", "12th", "21st", "22nd")]
@@ -188,6 +188,22 @@ def test_bad_options():
         run_eval(EvalOptions(run=Path("/nonexistent/run"), rerun=False, progress=False), protocols.get)
     with pytest.raises(RangebenchError, match="bins: "):
         run_eval(EvalOptions(run=Path("/nonexistent/run"), bins="ten", rerun=False, progress=False), protocols.get)
+
+
+def test_eval_options_fields_are_typed():
+    """The detector, tile, tiling and worker options name their config types (resolvable
+    at run time: no import cycle), and the defaults come from those types."""
+    import typing
+
+    from rangebench.detect.adaptive import AdaptiveConfig
+    from rangebench.schedule import Workers
+
+    hints = typing.get_type_hints(EvalOptions)
+    assert hints["detector"] == DetectorConfig | None and hints["tiles"] == TileConfig | None
+    assert hints["tiling"] == AdaptiveConfig | None and hints["workers"] == Workers | None
+    opts = EvalOptions(run=Path("x"), stride=3)
+    assert opts.detector_config == DetectorConfig() and opts.tile_config == TileConfig()
+    assert opts.frames(10) == [0, 3, 6, 9]
 
 
 def test_intent_annotation_says_why_it_did_not_run():

@@ -18,10 +18,10 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import shutil
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -146,9 +146,18 @@ def worker_detector_device(det_cfg):
     return replace(det_cfg, device=device_for_worker(det_cfg.device, worker_index(), cuda_device_count()))
 
 
-def _key_dir(run_path: Path, key: dict) -> Path:
+def _unit_files(run_path: Path, key: dict):
+    """The sweep's ``schedule.UnitFiles`` for detections of ``key`` (its digest names the
+    folder; ``key.json`` says what its unit files were swept with)."""
+    from rangebench.schedule import UnitFiles
+
     digest = hashlib.sha256(runio.to_json(key, indent=None).encode()).hexdigest()[:16]
-    return run_path / SWEEP_DIR / digest
+    return UnitFiles(Path(run_path) / SWEEP_DIR / digest).open(key)
+
+
+def _unit_file(unit) -> tuple[str]:
+    """A sweep unit's one file (its last argument)."""
+    return (unit.args[-1],)
 
 
 def sweep_units(run, det_cfg, tile_cfg, frames: list[int], unit_dir: Path, exported: str | None = None,
@@ -177,16 +186,14 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
     scale-out record: workers, per-unit timings, units reused)."""
     from rangebench.schedule import run_units
 
-    unit_dir = _key_dir(run.path, key)
-    unit_dir.mkdir(parents=True, exist_ok=True)
-    runio.write_json_atomic(unit_dir / "key.json", key)  # what these unit files were swept with
+    store = _unit_files(run.path, key)
     exported = None
     if det_cfg.precision == "int8":  # quantised once here, on all the run's clips, not by each worker
         from rangebench.detect.int8 import int8_model
 
         exported = str(int8_model(det_cfg, [c.path for c in run.clips], tile_cfg)[0])
-    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir, exported, tiling)
-    todo = [u for u in units if not Path(u.args[-1]).exists()]
+    units = sweep_units(run, det_cfg, tile_cfg, frames, store.folder, exported, tiling)
+    todo = store.todo(units, _unit_file)
     label = f"sweep on {workers.label()}"
     with progress.task(f"{label} (0/{len(todo)} units)", total=len(frames), enabled=show_progress) as bar:
         bar.skip(sum(u.n_frames for u in units) - sum(u.n_frames for u in todo))
@@ -197,7 +204,7 @@ def sweep_sharded(run, det_cfg, tile_cfg, frames: list[int], key: dict, workers,
             bar.update(description=f"{label} ({len(finished)}/{len(todo)} units)")
             bar.advance(r.n_frames)
 
-        results = run_units(todo, workers, on_done=on_done, running_dir=unit_dir / "running")
+        results = run_units(todo, workers, on_done=on_done, running_dir=store.running)
     dets: dict[int, PoseDetections] = {}
     for u in units:  # unit order = frame order
         dets.update(load_detections(Path(u.args[-1])))
@@ -218,11 +225,9 @@ def sweep_serial(run, det_cfg, tile_cfg, frames: list[int], key: dict, show_prog
     Returns detections by frame."""
     from rangebench.detect import sweep_video
 
-    unit_dir = _key_dir(run.path, key)
-    unit_dir.mkdir(parents=True, exist_ok=True)
-    runio.write_json_atomic(unit_dir / "key.json", key)
-    units = sweep_units(run, det_cfg, tile_cfg, frames, unit_dir)
-    todo = [u for u in units if not Path(u.args[-1]).exists()]
+    store = _unit_files(run.path, key)
+    units = sweep_units(run, det_cfg, tile_cfg, frames, store.folder)
+    todo = store.todo(units, _unit_file)
     for clip in run.clips:
         mine = [u for u in todo if u.args[2] == str(clip.path)]
         if not mine:
@@ -257,7 +262,9 @@ def sweep_serial(run, det_cfg, tile_cfg, frames: list[int], key: dict, show_prog
 
 def clear_units(run_path: Path) -> None:
     """Remove the unit files once ``detections.json`` holds them."""
-    shutil.rmtree(Path(run_path) / SWEEP_DIR, ignore_errors=True)
+    from rangebench.schedule import UnitFiles
+
+    UnitFiles(Path(run_path) / SWEEP_DIR).clear()
 
 
 # ----------------------------------------------------------------------------- cache, file, dispatch
@@ -344,24 +351,46 @@ def adaptive_tiler(run, det_cfg, tile_cfg, tiling):
                      warn=progress.message)
 
 
+@dataclass(frozen=True)
+class Detections:
+    """The detections stage of eval: the evaluated frames' detections (``by_frame``), the
+    cache ``key`` they are stored under, their ``source`` (``{"kind": "sweep" | "cache"}``
+    or ``{"kind": "file", "file", "sha256"}``), the sweep's per-unit timings (``scale``,
+    None unless swept on workers) and the adaptive ``tiler`` (None: the uniform grid)."""
+
+    key: dict
+    by_frame: dict[int, PoseDetections]
+    source: dict
+    scale: dict | None = None
+    tiler: Any = None
+
+    @property
+    def kind(self) -> str:
+        return self.source["kind"]
+
+    @property
+    def cached(self) -> bool:
+        """Not swept by this eval (the run's cache or a given file)."""
+        return self.kind != "sweep"
+
+
 def run_detections(run, det_cfg, tile_cfg, frames: list[int], *, stride: int = 1, tiling=None,
-                   detections_file: Path | None = None, reuse: bool = True, workers=None, show_progress: bool = False):
-    """(cache key, detections, source, per-unit timings or None, adaptive tiler or None) of
-    the evaluated ``frames``: from ``detections_file``, the run's cache (same key; ``reuse``)
-    or a sweep. ``source``: ``{"kind": "sweep" | "cache"}`` or ``{"kind": "file", "file",
-    "sha256"}``."""
+                   detections_file: Path | None = None, reuse: bool = True, workers=None,
+                   show_progress: bool = False) -> Detections:
+    """The ``Detections`` of the evaluated ``frames``: from ``detections_file``, the run's
+    cache (same key; ``reuse``) or a sweep."""
     if detections_file is not None:
         key = file_source(Path(detections_file), run, int(stride))
         source = {"kind": "file", "file": key["detections_file"], "sha256": key["sha256"]}
-        return key, file_detections(Path(detections_file), run, frames), source, None, None
+        return Detections(key, file_detections(Path(detections_file), run, frames), source)
     key = detector_key(det_cfg, tile_cfg, int(stride), run, tiling)
     tiler = adaptive_tiler(run, det_cfg, tile_cfg, tiling)
     dets = cached_detections(run, key, frames) if reuse else None
     if dets is not None:
-        return key, dets, {"kind": "cache"}, None, tiler
+        return Detections(key, dets, {"kind": "cache"}, None, tiler)
     dets, scale = sweep_frames(run, det_cfg, tile_cfg, frames, key, tiler, tiling=tiling, workers=workers,
                                show_progress=show_progress)
-    return key, dets, {"kind": "sweep"}, scale, tiler
+    return Detections(key, dets, {"kind": "sweep"}, scale, tiler)
 
 
 def sweep_frames(run, det_cfg, tile_cfg, frames: list[int], key: dict, tiler=None, *, tiling=None, workers=None,
