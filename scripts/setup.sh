@@ -33,7 +33,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   "$VENV/bin/python" -m pip install -q --upgrade pip wheel setuptools
   # torch first, from the exact pins (they lie on disk for Python 3.11 on these machines).
   "$VENV/bin/python" -m pip install -q torch==2.14.1 torchvision==0.29.1
-  # the ray extra too, so that the --ray tests (tests/test_scale.py) run rather than skip
+  # the ray extra too, so that the --ray tests (tests/core/test_scale.py) run rather than skip
   "$VENV/bin/python" -m pip install -q -e ".[dev,ray]"
   echo "$want" > "$stamp"
 fi

@@ -42,7 +42,7 @@ emulate=(env ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 NPY_DISABLE_CPU_FE
 echo "second pass, a plain AVX2 CPU emulated: $("${emulate[@]}" .venv/bin/python scripts/cpu_emulation.py --report)"
 start=$SECONDS
 pytest_pass "${emulate[@]}" .venv/bin/python -m pytest -q -p no:cacheprovider \
-  tests/test_golden.py tests/test_real_cutouts.py tests/test_intent_abstain.py
+  tests/test_golden.py tests/place/test_real_cutouts.py tests/intent/test_intent_abstain.py
 rc2=$?
 echo "second pass (AVX2 emulated): exit $rc2 in $((SECONDS - start)) s"
 if [ $rc -ne 0 ]; then

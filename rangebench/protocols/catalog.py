@@ -16,7 +16,7 @@ DEFAULT = "park"  # the protocol of a scene no other protocol claims
 # Options every place config document (run.json, manifest.json) and fingerprint has held
 # as flat ``<protocol>_<option>`` keys, with these defaults, since before protocols had
 # options of their own: kept so that the run folders made then still resume and load.
-# The plugin's options dataclass has the same defaults (tests/test_protocol_registry.py).
+# The plugin's options dataclass has the same defaults (tests/protocols/test_protocol_registry.py).
 # Any other protocol's options are under the document's ``protocol_options`` key.
 FLAT_OPTIONS = {"resort": {"intents": 3, "seconds": 8.0}}
 

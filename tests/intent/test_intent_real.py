@@ -12,7 +12,7 @@ from rangebench.intent import data
 from rangebench.intent.real import load_real_folder, real_windows, segments, summarise
 from rangebench.types import CLASSES
 
-MOTIONS = Path(__file__).resolve().parent.parent / "avatars" / "motions"
+MOTIONS = Path(__file__).resolve().parents[2] / "avatars" / "motions"
 
 
 def _walker(n: int = 120) -> np.ndarray:

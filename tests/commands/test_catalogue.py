@@ -150,7 +150,7 @@ def _nan_module():
 
 
 def _hands_up_module():
-    """tests/test_intent_byo's hands-up rule, each window on its own (that rule fills a
+    """tests/intent/test_intent_byo's hands-up rule, each window on its own (that rule fills a
     missing keypoint with the mean over the whole batch, so its answers depend on the
     batch: this one's must not)."""
     import torch

@@ -10,24 +10,11 @@ import pytest
 
 from rangebench import protocols
 from rangebench.detect import DetectorConfig, TileConfig
-from rangebench.evaluate.pipeline import EvalOptions, detections_to_coco, detector_key, run_eval, store_detections
+from rangebench.evaluate.pipeline import EvalOptions, detector_key, run_eval
 from rangebench.runfolder import load_run
 from rangebench.types import PoseDetections
+from tests.helpers.detections import TILES, det_from_gt, store_run_detections
 from tests.helpers.evalscene import build_run
-
-TILES = TileConfig(full_frame=False)
-
-
-def _det_from_gt(box, kpv, conf=0.9):
-    kxy = np.asarray(kpv, float)[:, :2]
-    return PoseDetections(np.array([box], float), np.array([0.8]), kxy[None], np.full((1, 17), conf))
-
-
-def _store(run_dir, dets_by_frame, stride=1):
-    run = load_run(run_dir)
-    key = detector_key(DetectorConfig(), TILES, stride, run)
-    store_detections(run_dir, detections_to_coco(dets_by_frame), key, "literal")
-    return key
 
 
 @pytest.fixture(scope="module")
@@ -46,8 +33,8 @@ def test_resort_central_track_and_geometry_distance(resort_run):
         if f in (4, 5):  # the subject is missed in two frames of the second sequence
             dets[f] = PoseDetections.empty()
             continue
-        dets[f] = PoseDetections.concat([_det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]), distractor])
-    _store(run, dets)
+        dets[f] = PoseDetections.concat([det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]), distractor])
+    store_run_detections(run, dets)
     res = run_eval(EvalOptions(run=run, bins="0,5,10,20", tiles=TILES, rerun=False, progress=False, n_boot=200), protocols.get)
     assert res["detections_cached"] and res["protocol"] == "resort" and res["tracker"] == "central-greedy"
     metrics = json.loads((run / "metrics.json").read_text())
@@ -84,7 +71,7 @@ def test_cache_is_rejected_when_key_or_file_changes(resort_run, tmp_path):
     run = tmp_path / "r2"
     shutil.copytree(resort_run[0], run)
     facts = resort_run[1]
-    _store(run, {f: _det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]) for f in range(8)})
+    store_run_detections(run, {f: det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]) for f in range(8)})
     from rangebench.detect.run_sweep import cached_detections as _cached_detections
 
     r = load_run(run)
@@ -116,8 +103,8 @@ def test_intent_columns_filled_by_a_real_classifier(tmp_path):
     for f in range(64):
         kpv = np.array(facts["kpts"][(f, 1)], float)
         kpv[:, :2] += rng.normal(0, 1.0, (17, 2))  # a detector's jitter, so windows differ
-        dets[f] = _det_from_gt(facts["box"][(f, 1)], kpv)
-    _store(run, dets)
+        dets[f] = det_from_gt(facts["box"][(f, 1)], kpv)
+    store_run_detections(run, dets)
     torch.manual_seed(0)
     ckpt = save_checkpoint(tmp_path / "mlp.pt", build_model("mlp"), classes=INTENTS, hparams={})
     res = run_eval(EvalOptions(run=run, bins="0,10", tiles=TILES, rerun=False, progress=False, n_boot=100,
@@ -141,8 +128,8 @@ def test_park_stride_evaluates_every_kth_frame_and_says_so(tmp_path):
     run = tmp_path / "park"
     facts = build_run(run, n_frames=6, move_m=0.0)
     # literal detections of the near person on the evaluated frames 0, 2, 4 (stride 2)
-    dets = {f: _det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]) for f in (0, 2, 4)}
-    _store(run, dets, stride=2)
+    dets = {f: det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]) for f in (0, 2, 4)}
+    store_run_detections(run, dets, stride=2)
     res = run_eval(EvalOptions(run=run, bins="0,10,20,30", tiles=TILES, stride=2, rerun=False, progress=False,
                                n_boot=100), protocols.get)
     assert res["detections_cached"] and res["stride"] == 2 and res["n_frames_evaluated"] == 3

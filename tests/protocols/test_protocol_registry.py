@@ -17,7 +17,7 @@ from rangebench import protocols
 from rangebench.errors import RangebenchError
 from tests.helpers.golden_runs import GOLDEN_PARK
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class _Claims(protocols.Protocol):

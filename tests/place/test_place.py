@@ -353,7 +353,7 @@ def test_default_run_places_real_static_cutouts(env):
     static = [p for p in pl if p["source"] == "cutout"]
     assert len(static) == 2 and all(p["static"] and p["intent"] is None and "not scored for intent" in p["intent_note"]
                                     for p in static)
-    assert {p["cutout"] for p in static} <= {d.name for d in (Path(__file__).parents[1] / "avatars" / "cutouts").iterdir()
+    assert {p["cutout"] for p in static} <= {d.name for d in (Path(__file__).parents[2] / "avatars" / "cutouts").iterdir()
                                              if d.name.startswith("real_")}
     man = json.loads((env / "real" / "manifest.json").read_text())
     assert man["series_counts"] == {"real cutout": 2, "avatar": 1}
@@ -369,7 +369,7 @@ def test_motion_folder_drives_avatars_and_ground_truth(env, tiny_run):
 
     folder = env / "mocap"
     folder.mkdir()
-    src = Path(__file__).resolve().parent.parent / "avatars" / "motions" / "cmu-salsa" / "61_05.bvh.gz"
+    src = Path(__file__).resolve().parents[2] / "avatars" / "motions" / "cmu-salsa" / "61_05.bvh.gz"
     shutil.copy(src, folder / "dancing_salsa.bvh.gz")
     run_place(_cfg(env, motions=str(folder)), env / "run_mocap", show_progress=False, protocol=protocols.for_scene)
     pl = json.loads((env / "run_mocap" / "placements.json").read_text())["placements"]
@@ -397,7 +397,7 @@ def test_resort_motion_folder_picks_the_clips_intents_and_drives_the_subject(env
     salsa, proc = env / "resort_salsa", env / "resort_proc"
     salsa.mkdir()
     proc.mkdir()
-    src = Path(__file__).resolve().parent.parent / "avatars" / "motions" / "cmu-salsa" / "61_05.bvh.gz"
+    src = Path(__file__).resolve().parents[2] / "avatars" / "motions" / "cmu-salsa" / "61_05.bvh.gz"
     shutil.copy(src, salsa / "dancing_salsa.bvh.gz")
     save_motion(proc / "dancing_proc.npz", generate_motion("dancing", 3, n_frames=60))
     kw = dict(scene=str(env / "tinyresort.yaml"), size=(320, 180), protocol_options={"resort": {"intents": 1, "seconds": 0.4}})

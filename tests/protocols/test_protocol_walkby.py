@@ -12,13 +12,13 @@ import json
 
 import numpy as np
 import pytest
-from test_evaluate_pipeline import TILES, _det_from_gt, _store  # noqa: E402
 
 from rangebench import protocols
 from rangebench.errors import RangebenchError
 from rangebench.evaluate.metrics import match_frames
 from rangebench.evaluate.pipeline import Scored, Tracked
 from rangebench.protocols.park import Park, matched_by_character, park_rows
+from tests.helpers.detections import TILES, det_from_gt, store_run_detections
 from tests.helpers.evalscene import build_run
 
 
@@ -56,7 +56,7 @@ def test_a_third_protocol_is_one_file(walkby, tmp_path):
     run = tmp_path / "walk"
     facts = build_run(run, n_frames=4, protocol="walkby")
     # the near person detected where the ground truth has it, the far one never
-    _store(run, {f: _det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]) for f in range(4)})
+    store_run_detections(run, {f: det_from_gt(facts["box"][(f, 1)], facts["kpts"][(f, 1)]) for f in range(4)})
     res = run_eval(EvalOptions(run=run, bins="0,5,10,20,30", tiles=TILES, intent=False, rerun=False, progress=False,
                                n_boot=100), protocols.get)
     assert res["protocol"] == "walkby" and res["tracker"] == "none"

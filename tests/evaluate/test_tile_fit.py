@@ -5,12 +5,10 @@ a hand-written tile list gives, and a stored ``fits_in_tile`` field is ignored."
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 from rangebench import protocols
 from tests.helpers.evalscene import H, W, build_run
 

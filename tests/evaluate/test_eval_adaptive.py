@@ -68,12 +68,11 @@ def test_replay_adaptive_lays_tiles_out_from_the_live_pose(tmp_path):
     laid out, the sky above the horizon named as not swept)."""
     import math
 
-    from test_replay import REF, make_run
-
     from rangebench import camera as geo
     from rangebench.telemetry import quantize_sample, write_tlog
     from rangebench.types import TelemetrySample
     from rangebench.viz.recording import read_entities
+    from tests.helpers.replay import REF, make_run
 
     R = geo.camera_R_from_angles(0.0, math.radians(-20.0), 0.0)
     q = tuple(geo.gimbal_quaternion_from_camera_R(R))

@@ -17,7 +17,7 @@ from rangebench.errors import RangebenchError
 from rangebench.types import Motion
 from tests.helpers.bvh import CMU_NAMES, DAZ_NAMES, MIXAMO_NAMES, neutral_motion, write_bvh
 
-SALSA = Path(__file__).resolve().parent.parent / "avatars" / "motions" / "cmu-salsa"
+SALSA = Path(__file__).resolve().parents[2] / "avatars" / "motions" / "cmu-salsa"
 
 # SMPL-X (x left, y up, z forward) -> a z-up file (x right, y forward... any proper rotation)
 Z_UP = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
