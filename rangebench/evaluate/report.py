@@ -114,6 +114,7 @@ def build_report(run: RunFolder, protocol: str, opts: "EvalOptions", detections:
         "run": str(run.path), "protocol": protocol, "stride": stride,
         "stride_note": stride_note(stride),
         "model": detections.key.get("model"), "backend": det_cfg.backend, "imgsz": det_cfg.imgsz,
+        "conf": det_cfg.conf, "nms_iou": det_cfg.iou,
         "precision": det_cfg.precision, "precision_note": precision_note(det_cfg),
         "tile_px": tile_cfg.tile_px, "overlap_px": tile_cfg.overlap_px, "full_frame": tile_cfg.full_frame,
         "iou_min": opts.iou_min, "bins_spec": opts.bins, "bin_edges_m": [float(e) for e in edges],
