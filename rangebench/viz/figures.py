@@ -63,8 +63,8 @@ def park_figure(path: str | Path, bins: list[dict], *, title: str = "", subtitle
     fig, axes = plt.subplots(1, n_panels, figsize=(16 if n_panels == 3 else 21.4, 5.2), layout="constrained")
     panels = [("detection_rate", "detection rate (IoU >= 0.3)", (-0.03, 1.12)),
               ("visible_keypoints", "keypoints with conf > 0.5 (of 17)", (-0.5, 17.5)),
-              ("intent_accuracy", "intent: 11-class accuracy (solid), signallers (--) and\n"
-                                  "non-signallers (:) read as signalling", (-0.03, 1.05))]
+              ("intent_accuracy", "intent accuracy (solid); read as signalling:\n"
+                                  "signallers (--), non-signallers (:)", (-0.03, 1.05))]
     offsets = np.linspace(-0.12, 0.12, max(len(series), 1)) if len(series) > 1 else [0.0]
     for ax, (key, ylabel, ylim) in zip(axes, panels):
         any_value = False
