@@ -19,32 +19,10 @@ import pytest
 from rangebench import protocols
 from rangebench.errors import RangebenchError
 from rangebench.schedule import Unit, UnitFailed, UnitFiles, Workers, ray_available, run_units, running_marker
+from tests.helpers.scenes import park_scene_yaml
 
-TINY = """
-name: scalepark
-kind: procedural
-camera: {width_px: 3840, height_px: 2160, dfov_deg: 82.0}
-fps: 30
-sequence_length: 20
-n_sequences: 2
-allowed_classes: [grass, path, plaza, roof]
-procedural:
-  world: park
-  seed: 5
-  extent_m: 100
-  texel_m: 0.5
-  n_trees: 6
-  n_benches: 2
-  tree_belt: false
-  flight:
-    pattern: transect
-    start_xy_m: [0, -20]
-    heading_deg: 0
-    speed_mps: 3.0
-    altitude_m: [15, 15]
-    gimbal_pitch_deg: [-30, -30]
-    yaw_sweep_deg: 0
-"""
+TINY = park_scene_yaml("scalepark", seed=5, sequence_length=20, n_sequences=2, extent_m=100, texel_m=0.5, n_trees=6,
+                       speed_mps=3.0, altitude_m=15, pitch_deg=-30)
 SIZE = (640, 360)
 FRAMES = 40
 needs_ray = pytest.mark.skipif(not ray_available(), reason="the Ray extra is not installed (pip install '.[ray]')")

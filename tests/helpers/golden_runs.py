@@ -15,37 +15,15 @@ import shutil
 from pathlib import Path
 
 from rangebench import protocols
+from tests.helpers.scenes import park_scene_yaml
 
 GOLDEN_DIR = Path(__file__).resolve().parent.parent / "golden"
 PROTOCOLS = ("park", "resort")
 # keys of metrics.json that say how long, where or with what versions, not what was measured
 VOLATILE = {"timings", "run", "outputs"}
 
-GOLDEN_PARK = """
-name: goldenpark
-kind: procedural
-camera: {width_px: 3840, height_px: 2160, dfov_deg: 40.0}
-fps: 30
-sequence_length: 60
-n_sequences: 1
-allowed_classes: [grass, path, plaza, roof]
-procedural:
-  world: park
-  seed: 5
-  extent_m: 200
-  texel_m: 0.25
-  n_trees: 8
-  n_benches: 2
-  tree_belt: false
-  flight:
-    pattern: transect
-    start_xy_m: [0, -20]
-    heading_deg: 0
-    speed_mps: 2.0
-    altitude_m: [6, 6]
-    gimbal_pitch_deg: [-18, -18]
-    yaw_sweep_deg: 0
-"""
+GOLDEN_PARK = park_scene_yaml("goldenpark", seed=5, sequence_length=60, n_sequences=1, dfov_deg=40.0, n_trees=8,
+                              altitude_m=6, pitch_deg=-18)
 
 GOLDEN_RESORT = """
 name: goldenresort

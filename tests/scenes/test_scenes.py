@@ -10,34 +10,11 @@ import numpy as np
 import pytest
 
 from tests.helpers.cli import run_cli
+from tests.helpers.scenes import park_scene_yaml
 
-TINY = """
-name: tiny
-kind: procedural
-camera: {width_px: 3840, height_px: 2160, dfov_deg: 82.0}
-fps: 30
-sequence_length: 5
-n_sequences: 2
-allowed_classes: [grass, path, plaza, roof]
-procedural:
-  world: park
-  seed: 3
-  extent_m: 160
-  texel_m: 0.2
-  n_trees: 30
-  n_benches: 3
-  tree_belt: false
-  flight:
-    pattern: transect
-    start_xy_m: [20, 8]
-    heading_deg: 0
-    speed_mps: 1.0
-    altitude_m: [10, 10]
-    gimbal_pitch_deg: [-30, -30]
-    yaw_sweep_deg: 0
-  markers:
-    - {xy_m: [20.5, 19.0], radius_m: 0.5, rgb: [235, 20, 20]}
-"""
+TINY = park_scene_yaml("tiny", seed=3, sequence_length=5, n_sequences=2, extent_m=160, texel_m=0.2, n_trees=30,
+                       n_benches=3, start_xy_m=(20, 8), speed_mps=1.0, altitude_m=10, pitch_deg=-30,
+                       extra="  markers:\n    - {xy_m: [20.5, 19.0], radius_m: 0.5, rgb: [235, 20, 20]}\n")
 
 
 @pytest.fixture(scope="module")
