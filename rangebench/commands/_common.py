@@ -49,3 +49,13 @@ def parse_size(text: str, what: str = "--size") -> tuple[int, int]:
     if (problem := frame_size_problem(w, h)) is not None:
         raise RangebenchError(f"{what}: {problem}")
     return w, h
+
+
+def parse_pair(text: str, flag: str, expected: str) -> tuple[float, float]:
+    """``"40,80"`` -> (40.0, 80.0); otherwise one line naming ``flag`` and what it expects
+    (e.g. ``"LO,HI metres such as 40,80"``)."""
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise RangebenchError(f"{flag}: expected {expected}, got {text!r}") from None
+    return lo, hi

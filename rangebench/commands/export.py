@@ -7,16 +7,11 @@ from typing import List, Optional
 
 import typer
 
-from rangebench.commands._common import JSON_OPTION, emit, out_console
-from rangebench.errors import RangebenchError
+from rangebench.commands._common import JSON_OPTION, emit, out_console, parse_pair
 
 
 def _height_range(text: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in text.split(","))
-    except ValueError:
-        raise RangebenchError(f"--height-px: expected LO,HI in pixels such as 10,120, got {text!r}") from None
-    return lo, hi
+    return parse_pair(text, "--height-px", "LO,HI in pixels such as 10,120")
 
 
 def register(app: typer.Typer) -> None:

@@ -10,7 +10,7 @@ from typing import Callable, Optional
 
 import typer
 
-from rangebench.commands._common import JSON_OPTION, emit, out_console, parse_size
+from rangebench.commands._common import JSON_OPTION, emit, out_console, parse_pair, parse_size
 from rangebench.commands._workers import RAY_OPTION, WORKERS_OPTION, workers_from_cli
 from rangebench.errors import RangebenchError
 
@@ -37,11 +37,7 @@ def _print_text(r: dict) -> None:
 
 def parse_range(text: str) -> tuple[float, float]:
     """``"40,80"`` -> (40.0, 80.0); one line naming ``--range-m`` otherwise."""
-    try:
-        lo, hi = (float(v) for v in text.split(","))
-    except ValueError:
-        raise RangebenchError(f"--range-m: expected LO,HI metres such as 40,80, got {text!r}") from None
-    return lo, hi
+    return parse_pair(text, "--range-m", "LO,HI metres such as 40,80")
 
 
 def protocol_option_fields() -> dict[str, list[tuple[str, dataclasses.Field]]]:
