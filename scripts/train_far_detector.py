@@ -37,12 +37,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lr0", type=float, default=0.0002)
     p.add_argument("--max-images", type=int, default=5000)
     p.add_argument("--freeze", type=int, default=0, help="keep the first n modules fixed (10: the backbone)")
+    p.add_argument("--head-levels", default="", help="train only these pose-head levels, e.g. 0 (stride 8: small "
+                   "people); every other weight stays the start model's")
     a = p.parse_args(argv)
     progress.configure(progress.PlainReporter())
     try:
         rec = train_pose_model(a.data_yaml, a.out, TrainConfig(
             model=a.model, epochs=a.epochs, imgsz=a.imgsz, batch=a.batch, device=a.device, seed=a.seed,
-            workers=a.workers, lr0=a.lr0, max_images=a.max_images, freeze=a.freeze))
+            workers=a.workers, lr0=a.lr0, max_images=a.max_images, freeze=a.freeze,
+            head_levels=tuple(int(x) for x in a.head_levels.split(",") if x.strip())))
     except RangebenchError as e:
         sys.stderr.write(f"error: {e}\n")
         return 1

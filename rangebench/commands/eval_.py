@@ -55,7 +55,7 @@ def print_result(r: dict) -> None:
     tiles = f"tiles {r['tile_px']}/{r['overlap_px']} px" if tiling["mode"] == "uniform" else \
         f"adaptive tiles ({tiling['config']['goal']} goal, {tiling['mean_tiles_per_frame']} tiles/frame)"
     c.print(f"[bold]{r['run']}[/]  {r['protocol']}  {Path(r['model']).name} ({r['backend']}, "
-            f"{r.get('precision', 'auto')}), {tiles} "
+            f"{r.get('precision', 'auto')}, conf {r.get('conf', 0.25):g}), {tiles} "
             f"@ imgsz {r['imgsz']}, {r['stride_note']}{cached}")
     c.print(f"{r['n_frames_evaluated']} frames, {r['n_detections']} detections, {r['n_characters']} "
             f"character-sequences; intent: {r['intent']}")
@@ -270,7 +270,7 @@ def unmatched_table(u: dict) -> Table:
 
 def register(app: typer.Typer) -> None:
     # The option defaults are the detect module's config defaults (one source of truth).
-    from rangebench.detect.backend import DetectorConfig
+    from rangebench.detect.backend import DetectorConfig, operating_conf
     from rangebench.detect.tiling import TileConfig
 
     D, T = DetectorConfig(), TileConfig()
@@ -300,7 +300,8 @@ def register(app: typer.Typer) -> None:
         precision: str = typer.Option(D.precision, "--precision",
                                       help="auto | f32 | int8 (OpenVINO only; int8 is quantised once on "
                                            "frames of this run's video and cached)."),
-        conf: float = typer.Option(D.conf, "--conf", help="Detection score threshold."),
+        conf: float = typer.Option(None, "--conf", help="Detection score threshold (default: 0.25; a shipped "
+                                   "model's own threshold from its training record: far 0.5)."),
         batch: int = typer.Option(D.batch, "--batch", help="Tiles per model call."),
         stride: int = typer.Option(1, "--stride", help="Evaluate every K-th frame (quick CPU runs)."),
         protocol: str = typer.Option(None, "--protocol", help="park | resort (default: the run's manifest)."),
@@ -331,6 +332,7 @@ def register(app: typer.Typer) -> None:
         except ValueError as e:
             raise RangebenchError(f"--tile/--overlap: {e}") from None
         device = detector_device(device, backend, model, ray)  # before any work: no GPU here is one line
+        conf = operating_conf(model) if conf is None else conf
         det = DetectorConfig(model=model, backend=backend, imgsz=imgsz, conf=conf, batch=batch,
                              trust_model_code=trust_model_code, precision=precision, device=device)
         opts = EvalOptions(run=Path(run), bins=bins, detector=det, tiles=tiles,

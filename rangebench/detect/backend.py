@@ -9,6 +9,7 @@ preparation can run in another thread while the model works.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
@@ -22,7 +23,7 @@ import numpy as np
 
 from rangebench.detect.weights import check_no_code, safe_checkpoint, trust_from_env
 from rangebench.env import cache_dir
-from rangebench.errors import RangebenchError, field_error
+from rangebench.errors import RangebenchError, field_error, file_error
 from rangebench.runio import file_sha256, publish
 from rangebench.types import PoseDetections
 
@@ -135,6 +136,25 @@ def model_format(path: Path) -> str:
 
 # Optional models shipped as package data (rangebench/data/models/README.md: source, training, licence)
 SHIPPED_MODELS = {"far": "far-pose.pt"}
+DEFAULT_CONF = 0.25  # ultralytics' own default threshold, and the paper protocol's
+
+
+def operating_conf(model: str | None) -> float:
+    """The score threshold a model runs at unless told otherwise: a shipped model's
+    ``operating_conf`` from its training record (chosen on validation data, never on
+    the data its numbers are reported on; ``data/models/README.md``), else
+    ``DEFAULT_CONF``."""
+    if model not in SHIPPED_MODELS or Path(model).exists():
+        return DEFAULT_CONF
+    path = shipped_model(model)
+    record = path.with_name(f"{path.stem}.training_record.json")
+    try:
+        conf = json.loads(record.read_text()).get("operating_conf", DEFAULT_CONF)
+    except (OSError, ValueError) as e:
+        raise file_error(record, f"unreadable training record ({e})") from None
+    if not isinstance(conf, (int, float)) or not 0 < conf < 1:
+        raise file_error(record, f"operating_conf: expected a number in (0, 1), got {conf!r}")
+    return float(conf)
 
 
 def shipped_model(name: str) -> Path:

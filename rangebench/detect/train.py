@@ -46,6 +46,10 @@ class TrainConfig:
     small fine-tuning set is the whole run and wrecks the pretrained head.
     ``device``: ``cpu``, ``cuda`` or ``cuda:N``. ``workers``: data-loader processes.
     ``freeze``: keep the first n modules fixed (10: the backbone of yolo11n-pose).
+    ``head_levels``: train only these levels of the pose head (0: stride 8, the small
+    people; 1: stride 16; 2: stride 32) and keep every other weight and batch-norm
+    statistic of the start model, so that what the other levels detect (large, close
+    people) cannot be forgotten; empty: train every layer ``freeze`` leaves.
     ``val_each_epoch``: validate after every epoch (else after the last one only: a
     validation pass costs about a third of an epoch on a small CPU)."""
 
@@ -59,6 +63,7 @@ class TrainConfig:
     lr0: float = 0.0002
     val_each_epoch: bool = False
     freeze: int = 0
+    head_levels: tuple[int, ...] = ()
     warmup_epochs: float = 0.0
     mosaic: float = 0.5
     scale: float = 0.3
@@ -73,6 +78,11 @@ class TrainConfig:
             raise field_error("batch", f"expected >= 1, got {self.batch}")
         if not (self.device == "cpu" or self.device.startswith("cuda")):
             raise field_error("device", f"expected cpu, cuda or cuda:N, got {self.device!r}")
+        object.__setattr__(self, "head_levels", tuple(sorted(set(int(x) for x in self.head_levels))))
+        if any(x not in (0, 1, 2) for x in self.head_levels):
+            raise field_error("head_levels", f"expected levels among 0, 1, 2, got {list(self.head_levels)}")
+        if self.head_levels and self.freeze:
+            raise field_error("freeze", "give freeze or head_levels, not both")
 
 
 def offline_settings() -> None:
@@ -113,6 +123,21 @@ def _count_images(data_yaml: Path) -> int:
     return n
 
 
+def freeze_list(model, cfg: TrainConfig) -> list | int | None:
+    """ultralytics' ``freeze`` argument: the first ``cfg.freeze`` modules, or (with
+    ``cfg.head_levels``) every module but the pose head's box, class and keypoint branches
+    at those levels. ultralytics also keeps a frozen module's batch-norm statistics."""
+    if not cfg.head_levels:
+        return cfg.freeze or None
+    layers = model.model.model  # the DetectionModel's module list; the pose head is last
+    head = len(layers) - 1
+    if type(layers[head]).__name__ != "Pose" or len(getattr(layers[head], "cv4", ())) != 3:
+        raise field_error("head_levels", "the start model's last module is not a 3-level pose head")
+    kept = [f"{head}.{branch}.{level}" for branch in ("cv2", "cv3", "cv4") for level in range(3)
+            if level not in cfg.head_levels]
+    return list(range(head)) + kept
+
+
 def _device_arg(device: str) -> str:
     return "cpu" if device == "cpu" else (device.split(":", 1)[1] if ":" in device else "0")
 
@@ -145,7 +170,7 @@ def _train(cfg: TrainConfig, data_yaml: Path, work: Path, resume: bool) -> Path:
                 project=str(work), name="train", exist_ok=True, amp=False, plots=False, val=cfg.val_each_epoch,
                 optimizer="AdamW", lr0=cfg.lr0, warmup_epochs=cfg.warmup_epochs,
                 warmup_bias_lr=cfg.lr0, mosaic=cfg.mosaic, scale=cfg.scale,
-                freeze=cfg.freeze or None, close_mosaic=0, patience=cfg.epochs + 1, verbose=False, cache=False,
+                freeze=freeze_list(model, cfg), close_mosaic=0, patience=cfg.epochs + 1, verbose=False, cache=False,
                 pretrained=True)
     try:
         if resume:
@@ -214,12 +239,12 @@ def train_pose_model(data_yaml: str | Path, out: str | Path, cfg: TrainConfig | 
     prev = read_json_doc(rec_path, "training record") if rec_path.exists() else None
     if prev and prev.get("status") == "complete":
         return prev
-    if prev and prev.get("options") != asdict(cfg):
+    if prev and prev.get("options") != _options(cfg):
         raise file_error(rec_path, "an unfinished training with other options: use another --out or remove it")
     last = out / "train" / "weights" / "last.pt"
     resume = bool(prev) and last.exists()
     t0 = time.time()
-    rec = {"status": "running", "options": asdict(cfg), "data": _data_record(data_yaml, n),
+    rec = {"status": "running", "options": _options(cfg), "data": _data_record(data_yaml, n),
            "base_model": str(resolve_model(cfg.model) if cfg.model else default_weights()),
            "base_model_sha256": file_sha256(resolve_model(cfg.model) if cfg.model else default_weights()),
            "started": prev["started"] if prev else time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -233,6 +258,11 @@ def train_pose_model(data_yaml: str | Path, out: str | Path, cfg: TrainConfig | 
                finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"))
     write_json_atomic(rec_path, rec)
     return rec
+
+
+def _options(cfg: TrainConfig) -> dict:
+    """The options as the record stores them (JSON types: lists, not tuples)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()}
 
 
 def _data_record(data_yaml: Path, n_images: int) -> dict:

@@ -15,6 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
+from rangebench.detect.backend import DEFAULT_CONF
 from rangebench.errors import RangebenchError, file_error
 from rangebench.evaluate import range_fit
 from rangebench.evaluate.metrics import character_keys
@@ -46,10 +47,12 @@ def tiling_label(m: dict) -> str:
 
 
 def run_label(m: dict) -> str:
-    """What produced a run's numbers: ``park_a: yolo11n-pose.pt openvino int8, uniform 640/128 px @ 640``."""
+    """What produced a run's numbers: ``park_a: yolo11n-pose.pt openvino int8, uniform 640/128 px @ 640``
+    (``conf 0.5`` after the precision when the score threshold is not the default 0.25)."""
     stride = "" if int(m.get("stride", 1)) == 1 else f", stride {m['stride']}"
-    return (f"{Path(m['run']).name}: {Path(m['model']).name} {m.get('backend', '?')} {m.get('precision', 'auto')}, "
-            f"{tiling_label(m)}{stride}")
+    conf = "" if m.get("conf") in (None, DEFAULT_CONF) else f" conf {m['conf']:g}"
+    return (f"{Path(m['run']).name}: {Path(m['model']).name} {m.get('backend', '?')} {m.get('precision', 'auto')}"
+            f"{conf}, {tiling_label(m)}{stride}")
 
 
 def _num(v) -> float:

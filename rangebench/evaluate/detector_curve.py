@@ -228,6 +228,7 @@ def detector_curves(detectors, *, scene: str = "park", n_heights: int = 20, min_
         av = [x for x in r if x["kind"] == "avatar"]
         doc = curve_document(av, model=det.weights_path.name, model_sha256=model_sha256(det.weights_path),
                              backend=det.format, imgsz=side, bin_edges_px=edges, how=how)
+        doc["conf"] = float(det.cfg.conf)  # the score threshold a detection had to pass
         doc["kinds"] = kind_curves(r, edges)
         doc["samples"] = r
         docs.append(doc)

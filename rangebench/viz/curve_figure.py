@@ -45,7 +45,8 @@ def detector_curve_figure(doc: dict, path: str | Path) -> Path:
     a2.set_ylim(0, 17.5)
     a2.set_xlabel("person height (px, at the model's input scale)")
     a2.set_ylabel("mean keypoints > 0.5 (detected samples)")
-    fig.suptitle(f"detector curve: {doc['model']} ({doc['backend']}, imgsz {doc['imgsz']}), "
+    conf = _conf_label(doc).replace(" conf", ", conf")
+    fig.suptitle(f"detector curve: {doc['model']} ({doc['backend']}, imgsz {doc['imgsz']}{conf}), "
                  f"{doc['n_samples']} rendered avatars", fontsize=10)
     fig.tight_layout()
     with atomic_path(path) as tmp:
@@ -84,7 +85,7 @@ def detector_curves_figure(docs: list[dict], path: str | Path) -> Path:
             rate = np.array([b["detection_rate"] for b in bins])
             kp = np.array([np.nan if b["mean_keypoints_gt_0.5"] is None else b["mean_keypoints_gt_0.5"] for b in bins])
             lo, hi = min(lo, h.min()), max(hi, h.max())
-            label = f"{doc['model']}, {kind}"
+            label = f"{doc['model']}{_conf_label(doc)}, {kind}"
             if fit:
                 hh = np.geomspace(max(1.0, h.min() * 0.8), h.max() * 1.2, 200)
                 a1.plot(hh, 1 / (1 + np.exp(-fit["k"] * (np.log(hh) - math.log(fit["h50_px"])))), line, color=c,
@@ -111,3 +112,9 @@ def detector_curves_figure(docs: list[dict], path: str | Path) -> Path:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return Path(path)
+
+
+def _conf_label(doc: dict) -> str:
+    """`` conf 0.5`` when the curve was measured at another score threshold than 0.25."""
+    conf = doc.get("conf")
+    return "" if conf in (None, 0.25) else f" conf {conf:g}"

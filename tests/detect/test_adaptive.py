@@ -267,4 +267,5 @@ def test_detector_curve_takes_real_cutouts(tmp_path):
     assert abs(by_h[0]["height_px"] - 20) < 3 and not any(s["detected"] for s in by_h[:len(cutouts)])
     assert all(s["detected"] for s in by_h[-len(cutouts):])
     assert a["samples"] == b["samples"]  # the same images for both
+    assert a["conf"] == det.cfg.conf == 0.25  # the curve names the threshold a detection had to pass
     assert curves_figure([a, b], tmp_path / "both.png").stat().st_size > 10_000

@@ -257,3 +257,27 @@ def test_terminal_tables_fit_80_columns_and_print_intervals():
     s["real cutout"]["d50_bracket_m"] = [57.1, 183.1]
     assert "  real cutout: more characters between 57 and 183 m would place its D50: rangebench study, or place " \
            "--range-m 46,220" in range_lines(s)
+
+
+def test_a_shipped_model_runs_at_its_own_threshold_unless_told(evaluated, tmp_path):
+    """``--model far`` without ``--conf`` runs at the threshold its training record states
+    (chosen on validation data), and metrics.json says so; ``--conf`` still wins."""
+    import shutil
+
+    from rangebench.detect.backend import DEFAULT_CONF, operating_conf
+    from rangebench.evaluate.compare import run_label
+
+    _, run, _, _ = evaluated
+    assert operating_conf(None) == DEFAULT_CONF == 0.25 and operating_conf("far") != DEFAULT_CONF
+    for extra, conf in (((), operating_conf("far")), (("--conf", "0.3"), 0.3)):
+        d = tmp_path / f"run_{conf}"
+        shutil.copytree(run, d)
+        r = run_cli("eval", "--run", d, "--bins", BINS, "--no-full-frame", "--no-rerun", "--no-intent", "--model",
+                    "far", "--backend", "torch", *extra, "--json", timeout=300)
+        assert r.returncode == 0, r.stderr
+        m = json.loads((d / "metrics.json").read_text())
+        assert m["conf"] == conf and m["model"].endswith("far-pose.pt")
+        assert f"far-pose.pt torch f32 conf {conf:g}, uniform" in run_label(m)  # compare's legend says it
+        assert f"conf {conf:g})" in run_cli("eval", "--run", d, "--bins", BINS, "--no-full-frame", "--no-rerun",
+                                            "--no-intent", "--model", "far", "--backend", "torch", *extra,
+                                            timeout=300).stdout  # cached: the terminal header says it
