@@ -18,6 +18,13 @@ import json
 import sys
 
 
+def _levels(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated levels such as 0 or 0,1, got {text!r}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     import rangebench  # noqa: F401  (offline environment before ultralytics loads)
     from rangebench import progress
@@ -37,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lr0", type=float, default=0.0002)
     p.add_argument("--max-images", type=int, default=5000)
     p.add_argument("--freeze", type=int, default=0, help="keep the first n modules fixed (10: the backbone)")
-    p.add_argument("--head-levels", default="", help="train only these pose-head levels, e.g. 0 (stride 8: small "
+    p.add_argument("--head-levels", default=(), type=_levels, help="train only these pose-head levels, e.g. 0 (stride 8: small "
                    "people); every other weight stays the start model's")
     a = p.parse_args(argv)
     progress.configure(progress.PlainReporter())
@@ -45,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         rec = train_pose_model(a.data_yaml, a.out, TrainConfig(
             model=a.model, epochs=a.epochs, imgsz=a.imgsz, batch=a.batch, device=a.device, seed=a.seed,
             workers=a.workers, lr0=a.lr0, max_images=a.max_images, freeze=a.freeze,
-            head_levels=tuple(int(x) for x in a.head_levels.split(",") if x.strip())))
+            head_levels=a.head_levels))
     except RangebenchError as e:
         sys.stderr.write(f"error: {e}\n")
         return 1

@@ -63,22 +63,27 @@ def register(app: typer.Typer) -> None:
         cached = write_curve(doc)  # only the --model curve is cached for adaptive tiling; --also-model: folder only
         write_curve(doc, folder / "detector_curve.json")
         png = curve_figure(doc, folder / "detector_curve.png")
-        r = {"model": doc["model"], "model_sha256": doc["model_sha256"], "n_samples": doc["n_samples"],
+        r = {"model": doc["model"], "model_sha256": doc["model_sha256"], "conf": doc["conf"],
+             "n_samples": doc["n_samples"],
              "fit": doc["fit"], "reliable_band": doc["reliable_band"], "json": str(folder / "detector_curve.json"),
              "figure": str(png), "cached_for_adaptive_tiling": str(cached),
-             "kinds": {d["model"] + " | " + k: v["fit"] for d in docs for k, v in d["kinds"].items()}}
+             "kinds": {d["model"] + " | " + k: v["fit"] for d in docs for k, v in d["kinds"].items()},
+             "confs": {d["model"]: d["conf"] for d in docs}}
         if len(docs) > 1:
             for d in docs[1:]:
                 write_curve(d, folder / f"detector_curve_{d['model_sha256'][:16]}.json")
             r["comparison_figure"] = str(curves_figure(docs, folder / "detector_curves.png"))
 
         def show(r):
-            band = r["reliable_band"]
-            out_console.print(f"{r['model']}: p(detect) = 0.5 at {r['fit']['h50_px']:.0f} px; reliable "
-                              f"(p >= {band['p_reliable']:g}) from {band['lo_px']:.0f} px; {r['n_samples']} samples")
-            for name, fit in r["kinds"].items():
-                out_console.print(f"  {name}: " + (f"p = 0.5 at {fit['h50_px']:.0f} px, 0.9 at {fit['h90_px']:.0f} px"
-                                                   if fit else "no fit (all hits or all misses)"))
+            band, fit = r["reliable_band"], r["fit"]
+            out_console.print(f"{r['model']} (conf {r['conf']:g}): p(detect) = 0.5 at {fit['h50_px']:.0f} px; "
+                              f"reliable (p >= {band['p_reliable']:g}) from {band['lo_px']:.0f} px; "
+                              f"{r['n_samples']} samples")
+            for name, kind_fit in r["kinds"].items():
+                conf = r["confs"][name.split(" | ")[0]]
+                text = (f"p = 0.5 at {kind_fit['h50_px']:.0f} px, 0.9 at {kind_fit['h90_px']:.0f} px" if kind_fit
+                        else "no fit (all hits or all misses)")
+                out_console.print(f"  {name} (conf {conf:g}): {text}")
             out_console.print(f"wrote {r['json']}, {r['figure']} "
                               f"(adaptive tiling reads {r['cached_for_adaptive_tiling']})")
             if r.get("comparison_figure"):

@@ -12,6 +12,7 @@ from rich.table import Table
 from rangebench.commands._common import JSON_OPTION, emit, out_console
 from rangebench.commands._workers import DEVICE_OPTION, RAY_OPTION, WORKERS_OPTION, detector_device, workers_from_cli
 from rangebench.errors import RangebenchError
+from rangebench.evaluate.metrics import signalling_lines
 
 
 def _f(v, digits=2, unit=""):
@@ -146,22 +147,6 @@ def signalling_tables(bins: list[dict], series: dict) -> list[Table]:
         t.caption_justify = "left"
         tables.append(t)
     return tables
-
-
-def signalling_lines(series: dict) -> list[str]:
-    """Per series read by the intent classifier, the two rescue numbers over all its bins."""
-    from rangebench.evaluate.metrics import signalling_text
-
-    lines = []
-    for s, v in series.items():
-        sig = v.get("signalling") or {}
-        if not (sig.get("n_signallers") or sig.get("n_nonsignallers")):
-            continue
-        det, false = signalling_text(sig)
-        lines.append(f"  {s}: signallers read as signalling {det}")
-        lines.append(f"  {s}: false signals: {sig['false_signal_note']}" if not sig.get("n_nonsignallers") else
-                     f"  {s}: non-signallers read as signalling {false}")
-    return ["Read as signalling, all distances (95% intervals, characters resampled):"] + lines if lines else []
 
 
 def range_lines(series: dict) -> list[str]:

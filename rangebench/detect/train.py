@@ -78,9 +78,9 @@ class TrainConfig:
             raise field_error("batch", f"expected >= 1, got {self.batch}")
         if not (self.device == "cpu" or self.device.startswith("cuda")):
             raise field_error("device", f"expected cpu, cuda or cuda:N, got {self.device!r}")
-        object.__setattr__(self, "head_levels", tuple(sorted(set(int(x) for x in self.head_levels))))
         if any(x not in (0, 1, 2) for x in self.head_levels):
             raise field_error("head_levels", f"expected levels among 0, 1, 2, got {list(self.head_levels)}")
+        object.__setattr__(self, "head_levels", tuple(sorted(set(self.head_levels))))
         if self.head_levels and self.freeze:
             raise field_error("freeze", "give freeze or head_levels, not both")
 

@@ -144,6 +144,20 @@ def signalling_text(sig: dict, digits: int = 2) -> tuple[str, str]:
             one("false_signal_rate", "n_nonsignallers", "n_false_signals", "false_signal_note"))
 
 
+def signalling_lines(series: dict) -> list[str]:
+    """Per series read by the intent classifier, the two rescue numbers over all its bins."""
+    lines = []
+    for s, v in series.items():
+        sig = v.get("signalling") or {}
+        if not (sig.get("n_signallers") or sig.get("n_nonsignallers")):
+            continue
+        det, false = signalling_text(sig)
+        lines.append(f"  {s}: signallers read as signalling {det}")
+        lines.append(f"  {s}: false signals: {sig['false_signal_note']}" if not sig.get("n_nonsignallers") else
+                     f"  {s}: non-signallers read as signalling {false}")
+    return ["Read as signalling, all distances (95% intervals, characters resampled):"] + lines if lines else []
+
+
 def intent_summary(rows: list[dict]) -> dict:
     """Intent over all of a series' rows: ``n_answered`` and ``accuracy_answered`` (rows
     the classifier answered), ``n_abstained``, ``coverage`` = answered / (answered +

@@ -22,6 +22,7 @@ from rangebench.evaluate.metrics import (
     intent_coverage_line,
     match_frames,
     range_text,
+    signalling_lines,
 )
 from rangebench.protocols.base import CharacterRow, FrameMatch, Scored, Tracked
 from rangebench.runfolder import RunFolder
@@ -86,14 +87,18 @@ class Report:
 
     @property
     def summary_text(self) -> str:
-        """The recording's markdown summary: the run, what ran, each series' D50 / D90."""
+        """The recording's markdown summary: the run, what ran, each series' D50 / D90 and,
+        where the intent classifier read signallers or non-signallers, the two rescue rates."""
         d = plain(self.doc)
         lines = [f"# rangebench eval: {Path(d['run']).name}", "",
-                 f"protocol **{d['protocol']}**, model `{Path(d['model']).name}` ({d['backend']}), "
-                 f"tiles {d['tile_px']}/{d['overlap_px']} px at imgsz {d['imgsz']}, "
+                 f"protocol **{d['protocol']}**, model `{Path(d['model']).name}` ({d['backend']}, "
+                 f"conf {d['conf']:g}), tiles {d['tile_px']}/{d['overlap_px']} px at imgsz {d['imgsz']}, "
                  f"stride {d['stride']} ({d['stride_note']})", ""]
         for s, v in d["summary"]["series"].items():
             lines.append(f"- {s}: {range_text(v, 'd50', short=True)}; {range_text(v, 'd90', short=True)}")
+        rescue = signalling_lines(d["summary"]["series"])
+        if rescue:
+            lines += ["", rescue[0]] + [f"- {ln.strip()}" for ln in rescue[1:]]
         return "\n".join(lines)
 
 

@@ -130,3 +130,17 @@ def test_the_terminal_prints_both_rates_within_80_columns_and_why_one_is_missing
     assert " 0-20   0.60 [" in text and "] 3/5 " in text and "0.50 1/2*" in text and "0.00 0/1*" in text
     assert "  real cutout: false signals: no `none` characters: run place --with-none" in text
     assert "  avatar: non-signallers read as signalling 0.40 [" in text and "(2/5)" in text
+
+
+def test_the_recording_summary_names_the_threshold_and_both_rescue_rates():
+    from rangebench.evaluate.report import Report
+
+    table, summary = bin_table(NEAR + FAR, parse_bins("0,20,60"), np.random.default_rng(0), n_boot=100)
+    doc = {"run": "/runs/park_a", "protocol": "park", "model": "/m/far-pose.pt", "backend": "openvino", "conf": 0.5,
+           "tile_px": 640, "overlap_px": 128, "imgsz": 640, "stride": 1, "stride_note": "every frame evaluated",
+           "summary": summary}
+    text = Report(doc=doc, rows=[], frames=[], dets={}, matches={}).summary_text
+    det, false = signalling_text(summary["series"]["avatar"]["signalling"])
+    assert "`far-pose.pt` (openvino, conf 0.5)" in text
+    assert f"- avatar: signallers read as signalling {det}" in text
+    assert f"- avatar: non-signallers read as signalling {false}" in text and "(2/5)" in false
