@@ -15,8 +15,9 @@ def _print(r: dict) -> None:
     c = out_console
     f = r["frames"]
     c.print(f"replay of {r['run']} from {r['telemetry']}: {r['end_reason']}")
+    skipped = f", not swept by eval's --stride {f['not_evaluated']}" if f.get("not_evaluated") else ""
     c.print(f"frames placed {f['placed']}/{f['total']} (in gaps {f['in_gap']}, before the stream "
-            f"{f['before_stream']}, after it {f['after_stream']}, not reached {f['not_reached']})")
+            f"{f['before_stream']}, after it {f['after_stream']}, not reached {f['not_reached']}{skipped})")
     c.print("received: " + ", ".join(f"{k} {v}" for k, v in r["received"].items()))
     c.print("dropped: " + ", ".join(f"{k} {v}" for k, v in r["dropped"].items()))
     if r["bad_values"]["count"]:

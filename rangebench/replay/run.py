@@ -29,7 +29,7 @@ import numpy as np
 from rangebench import camera, progress
 from rangebench import runfolder as rf
 from rangebench.binning import assign_bins, bin_label, parse_bins
-from rangebench.errors import RangebenchError, field_error
+from rangebench.errors import RangebenchError, field_error, file_error
 from rangebench.evaluate.matching import IOU_MATCH, visible_keypoints
 from rangebench.protocols.base import FrameScorer, Protocol, SubjectScore
 from rangebench.telemetry.live import LOST_AFTER_S, STALE_AFTER_S, LiveFeed, open_source
@@ -119,6 +119,10 @@ class _Run:
     clips: list = field(default_factory=list)
     intent_pred: dict = field(default_factory=dict)  # (sequence, character_id) -> predicted intent (metrics.json)
     folder: rf.RunFolder | None = None  # the run folder as loaded (what the protocol scores from)
+    eval_stride: int = 1  # eval swept every eval_stride-th frame from 0: the others have no detections
+
+    def evaluated(self, frame: int) -> bool:
+        return frame % self.eval_stride == 0
 
 
 def load_replay_run(run_dir: str | Path) -> _Run:
@@ -133,7 +137,20 @@ def load_replay_run(run_dir: str | Path) -> _Run:
     for r in rf.read_metrics_rows(path):  # eval's per-character rows carry the intent prediction
         if r.get("intent_pred"):
             intent_pred[(int(r.get("sequence", 0)), int(r.get("character_id", -1)))] = r["intent_pred"]
-    return _Run(path, run.camera, ref, t_s, run.poses, dets, run.gt, run.fps, run.clips, intent_pred, run)
+    return _Run(path, run.camera, ref, t_s, run.poses, dets, run.gt, run.fps, run.clips, intent_pred, run,
+                _eval_stride(path))
+
+
+def _eval_stride(path: Path) -> int:
+    """The ``--stride`` of the eval whose detections.json replay reads (its cache key in
+    eval_manifest.json; 1 when the manifest does not say)."""
+    man = path / rf.EVAL_MANIFEST
+    if not man.exists():
+        return 1
+    stride = (rf.read_json(man, "eval manifest").get("detections_cache") or {}).get("key", {}).get("stride", 1)
+    if not isinstance(stride, int) or stride < 1:
+        raise file_error(man, f"detections_cache.key.stride: expected an integer >= 1, got {stride!r}")
+    return stride
 
 
 def _frame_state(feed: LiveFeed, t: float, flush: bool):
@@ -182,7 +199,8 @@ class _Replay:
         self.track_d: dict[int, list[float]] = {}
         self.live_vs_recorded: list[float] = []
         n = len(run.t_s)
-        self.counts = {"total": n, "placed": 0, "in_gap": 0, "before_stream": 0, "after_stream": 0, "not_reached": 0}
+        self.counts = {"total": n, "placed": 0, "not_evaluated": 0, "in_gap": 0, "before_stream": 0, "after_stream": 0,
+                       "not_reached": 0}
         self.sweeper = None if cfg.tiling is None else _live_sweeper(run, cfg.tiling)
         self.n_tiles = 0
 
@@ -333,7 +351,9 @@ def replay(run_dir: str | Path, cfg: ReplayConfig, protocol: Protocol | Callable
                     st = _frame_state(feed, float(run.t_s[i]) + cfg.time_offset_s, flush)
                     if st[0] == "wait":
                         break
-                    if st[0] == "ready":
+                    if st[0] == "ready" and rp.sweeper is None and not run.evaluated(i):
+                        rp.counts["not_evaluated"] += 1  # eval's --stride skipped it: no detections, not a miss
+                    elif st[0] == "ready":
                         rp.place(i, st[1], st[2])
                     else:
                         rp.skip(st[0])

@@ -305,6 +305,29 @@ def test_replay_scores_through_the_run_protocol(flight_dir, tmp_path):
     assert park["protocol"] == "park" and {len(fr["gt"]) for fr in park["per_frame"]} == {3}
 
 
+def test_frames_eval_did_not_sweep_are_not_counted_as_misses(flight_dir, tmp_path):
+    """A run evaluated with ``--stride 3``: replay scores only the frames eval swept (the
+    stride its eval manifest records); the others are counted as not evaluated, so the
+    detection rate is the one of the swept frames (2 of 3 characters), not diluted."""
+    d, tlog, run = flight_dir
+    strided = tmp_path / "strided"
+    shutil.copytree(run, strided)
+    (strided / "replay.json").unlink(missing_ok=True)
+    rows = json.loads((run / "detections.json").read_text())
+    (strided / "detections.json").write_text(json.dumps([r for r in rows if r["image_id"] % 3 == 0]))
+    (strided / "eval_manifest.json").write_text(json.dumps({"detections_cache": {"key": {"stride": 3}}}))
+    full = replay(run, ReplayConfig(telemetry=str(tlog), speed=50, show_table=False), protocols.get)
+    res = replay(strided, ReplayConfig(telemetry=str(tlog), speed=50, show_table=False), protocols.get)
+    assert full["frames"]["placed"] == 37 and full["frames"]["not_evaluated"] == 0
+    assert (res["frames"]["placed"], res["frames"]["not_evaluated"]) == (13, 24)
+    assert [fr["frame"] for fr in res["per_frame"]] == list(range(0, 37, 3))
+    assert res["metrics"]["detection_rate"] == pytest.approx(2 / 3)
+    assert full["metrics"]["detection_rate"] == pytest.approx(2 / 3)
+    (strided / "eval_manifest.json").write_text(json.dumps({"detections_cache": {"key": {"stride": 0}}}))
+    with pytest.raises(RangebenchError, match="eval_manifest.json"):
+        replay(strided, ReplayConfig(telemetry=str(tlog), speed=50, show_table=False), protocols.get)
+
+
 def test_replay_bad_run_folder_one_line(flight_dir, tmp_path):
     d, tlog, run = flight_dir
     bad = tmp_path / "bad"
