@@ -363,8 +363,16 @@ def read_srt(path: str | Path, *, altitude_m: float | None = None, ground_alt_m:
     path = Path(path)
     if not path.is_file():
         raise file_error(path, "no such telemetry file")
+    return parse_srt(_srt_text(path), path, altitude_m=altitude_m, ground_alt_m=ground_alt_m)
+
+
+def _srt_text(path: Path) -> str:
+    """The file as text: UTF-8 (with or without a byte-order mark), or UTF-16 when it starts
+    with a UTF-16 byte-order mark (subtitle editors on Windows save that way)."""
+    data = path.read_bytes()
+    encoding = "utf-16" if data[:2] in (b"\xff\xfe", b"\xfe\xff") else "utf-8-sig"
     try:
-        text = path.read_text(encoding="utf-8-sig", errors="strict")
+        return data.decode(encoding, errors="strict")
     except UnicodeDecodeError:
-        raise file_error(path, "not a text subtitle file (.SRT): it is not UTF-8 text") from None
-    return parse_srt(text, path, altitude_m=altitude_m, ground_alt_m=ground_alt_m)
+        what = "UTF-16 text (its byte-order mark says so)" if encoding == "utf-16" else "UTF-8 or UTF-16 text"
+        raise file_error(path, f"not a text subtitle file (.SRT): it is not {what}") from None

@@ -211,6 +211,21 @@ def test_dji_srt_variants(tmp_path):
     assert info["frame_numbers"] == [1, 2] and info["focal_len_mm"] == [24.0] and info["rel_alt_m"] == [40.0, 40.5]
 
 
+def test_srt_saved_as_utf16_reads_like_utf8(tmp_path):
+    """Subtitle editors on Windows save UTF-16 with a byte-order mark: the same samples."""
+    from rangebench.telemetry.srt import read_srt
+
+    (tmp_path / "u8.SRT").write_text(SRT_NEW, encoding="utf-8")
+    ref = read_srt(tmp_path / "u8.SRT").samples
+    for enc in ("utf-16", "utf-16-be"):
+        data = SRT_NEW.encode(enc) if enc == "utf-16" else b"\xfe\xff" + SRT_NEW.encode(enc)
+        (tmp_path / f"{enc}.SRT").write_bytes(data)
+        assert read_srt(tmp_path / f"{enc}.SRT").samples == ref
+    (tmp_path / "cut.SRT").write_bytes(SRT_NEW.encode("utf-16")[:-1])  # an odd byte count: not UTF-16
+    with pytest.raises(RangebenchError, match=r"cut\.SRT: not a text subtitle file \(\.SRT\): it is not UTF-16"):
+        read_srt(tmp_path / "cut.SRT")
+
+
 def test_srt_missing_fields(tmp_path):
     """A subtitle without its position is damaged: skipped and counted, the others kept;
     a file where no subtitle has a height is refused in one line."""
