@@ -21,6 +21,8 @@ def motions_cmd(
     n_frames: int = typer.Option(120, "--frames", min=1, help="Frames per motion."),
     fps: float = typer.Option(30.0, "--fps", help="Frame rate."),
     out: Path = typer.Option(None, "--out", help="Folder for the .npz files."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing files in --out that are not rangebench "
+                                                      "motions."),
     as_json: bool = JSON_OPTION,
 ):
     """List the intents, or write N seeded procedural SMPL-X motions of one intent (or of
@@ -36,10 +38,11 @@ def motions_cmd(
         raise RangebenchError("avatars motions: give --list, or --intent NAME and --out DIR")
     if intent not in CLASSES:
         raise RangebenchError(f"--intent: unknown intent {intent!r}; expected one of: {', '.join(CLASSES)}")
+    names = [f"{intent.replace(' ', '_')}_{seed + k:05d}.npz" for k in range(n)]
+    targets = [motion_out_path(Path(out) / name, Path(name), force=force) for name in names]  # all checked first
     files = []
-    for k in range(n):
-        m = generate_motion(intent, seed + k, n_frames=n_frames, fps=fps)
-        files.append(str(save_motion(Path(out) / f"{intent.replace(' ', '_')}_{seed + k:05d}.npz", m)))
+    for k, target in enumerate(targets):
+        files.append(str(save_motion(target, generate_motion(intent, seed + k, n_frames=n_frames, fps=fps))))
     emit({"intent": intent, "seed": seed, "n": n, "n_frames": n_frames, "fps": fps, "files": files}, as_json,
          lambda r: out_console.print(f"wrote {len(r['files'])} motions of {intent!r} to {out}"))
 
@@ -90,7 +93,7 @@ def _first_existing(path: Path) -> Path:
 
 
 def motion_out_path(out: Path, default_name: Path, *, force: bool = False) -> Path:
-    """The file ``avatars import`` may write: ``out`` (a ``.npz`` name) or
+    """The file ``avatars import`` (or ``avatars motions``, per motion) may write: ``out`` (a ``.npz`` name) or
     ``out/<default_name>`` for an existing folder. Refused, before any work: another
     suffix (``notes.txt``), a path under a file, and an existing file that is not a
     rangebench motion (the command's own output), unless ``force``."""
