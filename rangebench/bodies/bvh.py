@@ -295,13 +295,35 @@ def map_joints(clip: BvhClip, joint_map: dict[str, str] | None = None) -> dict[s
 
 
 def _rest_positions(clip: BvhClip) -> np.ndarray:
-    """Rest (all rotations zero) positions (n, 3), file units; the root at its offset."""
+    """Rest (all rotations zero) positions (n, 3), file units; the root at its offset. A
+    non-root joint with position channels and an all-zero OFFSET (files that key every
+    bone's translation) takes its first frame's local position as its rest offset, as
+    its position channels replace the offset in every frame."""
     n = len(clip.names)
     pos = np.zeros((n, 3))
+    first = _first_frame_translations(clip)
     for j in range(n):
         p = clip.parents[j]
-        pos[j] = clip.offsets[j] + (pos[p] if p >= 0 else 0.0)
+        off = first[j] if p >= 0 and j in first and not np.any(clip.offsets[j]) else clip.offsets[j]
+        pos[j] = off + (pos[p] if p >= 0 else 0.0)
     return pos
+
+
+def _first_frame_translations(clip: BvhClip) -> dict[int, np.ndarray]:
+    """Joint index -> its local position in the first frame, for joints with position
+    channels (axes the channels leave out keep the OFFSET's value)."""
+    out, col = {}, 0
+    for j, chans in enumerate(clip.channels):
+        t = np.array(clip.offsets[j], float)
+        has = False
+        for ch in chans:
+            if ch[1:].lower() == "position" and clip.n_frames:
+                t["XYZ".index(ch[0].upper())] = clip.motion[0, col]
+                has = True
+            col += 1
+        if has:
+            out[j] = t
+    return out
 
 
 def _frame(left: np.ndarray, up: np.ndarray) -> np.ndarray:

@@ -170,6 +170,19 @@ def test_issue_skeleton_imports_with_the_source_pose(tmp_path):
     assert np.ptp(kp[:, 9:11, 2]) > 0.1  # the waving arms move
 
 
+def test_all_zero_offsets_take_the_skeleton_from_the_position_channels(tmp_path):
+    """6 channels on every bone and every OFFSET 0 0 0: the rest skeleton (units, up axis)
+    comes from the first frame's local positions, and the body follows the channels."""
+    m = neutral_motion("go away", 1, 40, fps=30.0)
+    truth = write_skeleton_bvh(tmp_path / "z.bvh", m, ISSUE, zero_offsets=True)
+    assert "OFFSET 0.000000 0.000000 0.000000" in (tmp_path / "z.bvh").read_text()
+    got, rep = import_bvh(tmp_path / "z.bvh", fps=30.0, skip_tpose=False)
+    assert rep["units"] == "cm" and rep["up_axis"] == "+y"
+    j = forward_kinematics(got.global_orient, got.body_pose, got.transl, skeleton(None))
+    err = np.linalg.norm(j + (truth[0, 0] - j[0, 0]) - truth, axis=-1)
+    assert err.mean() < 0.01, err.max(axis=0)
+
+
 def test_unmapped_joints_name_themselves_and_a_joint_map_fixes_them(tmp_path):
     m = neutral_motion("come to me", 2, 30, fps=30.0)
     names = {**ISSUE, "left_elbow": "Bone_07", "left_wrist": "Bone_08"}

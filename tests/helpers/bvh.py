@@ -107,13 +107,14 @@ ISSUE = _sided({"pelvis": "Hips", "spine1": "Spine", "spine2": "Chest", "spine3"
 
 def write_skeleton_bvh(path: Path, motion: Motion, names: dict[str, str], *, unit_m: float = 0.01,
                        root: str | None = None, extras: tuple[tuple[str, str, tuple], ...] = (),
-                       arm_offset_turn_deg: float = 0.0) -> np.ndarray:
+                       arm_offset_turn_deg: float = 0.0, zero_offsets: bool = False) -> np.ndarray:
     """A BVH of ``motion`` on the neutral SMPL-X skeleton with 6 channels on EVERY joint (the
     position channels carry each joint's true local position, per Blender: they replace the
     OFFSET). ``root``: an extra root joint at the origin above the hips; ``extras``:
     (name, parent SMPL-X joint, offset m) decoy joints with no motion; ``arm_offset_turn_deg``
     turns the elbows' and wrists' written OFFSETs about the vertical (the channels stay
-    true: a reader that adds channels to offsets gets the arms wrong). Returns the true
+    true: a reader that adds channels to offsets gets the arms wrong); ``zero_offsets``: every
+    joint's OFFSET written as 0 0 0 (the channels alone carry the skeleton). Returns the true
     SMPL-X-frame joint positions (T, 22, 3) m."""
     skel = skeleton(None)
     off = skel.offsets_m / unit_m
@@ -141,6 +142,7 @@ def write_skeleton_bvh(path: Path, motion: Motion, names: dict[str, str], *, uni
     def emit(j, depth, kind):
         local = pelvis_t if j == 0 else np.broadcast_to(off[j], (T, 3))
         written = off[j] @ turn.T if JOINT_NAMES[j].endswith(("elbow", "wrist")) else off[j]
+        written = np.zeros(3) if zero_offsets else written
 
         def body(d):
             for c in kids[j]:
