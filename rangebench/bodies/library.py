@@ -6,7 +6,9 @@ comes from, in order: the sidecar ``intents.json`` in the folder (``{"file name"
 "intent", ...}``; names with or without extension), the label stored in the npz, or
 the file name (``come_to_me_003.npz``, ``dancing-salsa.bvh``: the longest intent name
 the stem starts with, spaces written as ``_`` or ``-``). A file whose intent cannot be
-told is an error naming it.
+told is an error naming it. A ``joint_map.json`` in the folder (as ``avatars import
+--joint-map``: ``{"left_elbow": "<BVH joint>", ...}``) names the joints of every BVH in it
+that the name-token mapping does not find.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from rangebench.errors import RangebenchError, file_error
 from rangebench.types import CLASSES, Motion
 
 SIDECAR = "intents.json"
+JOINT_MAP = "joint_map.json"
 _SUFFIXES = (".npz", ".bvh", ".bvh.gz")
 
 
@@ -76,13 +79,14 @@ def _sidecar(folder: Path) -> dict[str, str]:
 
 def load_library(folder: str | Path, fps: float = 30.0) -> MotionLibrary:
     """Every motion file in ``folder`` with its intent (see the module docstring)."""
-    from rangebench.bodies.bvh import import_bvh
+    from rangebench.bodies.bvh import import_bvh, read_joint_map
     from rangebench.bodies.motions import load_motion
 
     folder = Path(folder)
     if not folder.is_dir():
         raise file_error(folder, "motion folder not found")
     side = _sidecar(folder)
+    joint_map = read_joint_map(folder / JOINT_MAP) if (folder / JOINT_MAP).is_file() else None
     files = sorted(p for p in folder.iterdir() if p.is_file() and p.name.lower().endswith(_SUFFIXES))
     if not files:
         raise file_error(folder, "no motion files (*.npz, *.bvh, *.bvh.gz)")
@@ -92,7 +96,7 @@ def load_library(folder: str | Path, fps: float = 30.0) -> MotionLibrary:
         if p.name.lower().endswith(".npz"):
             m = load_motion(p, intent=label)
         else:
-            m, _ = import_bvh(p, intent=label, fps=fps)
+            m, _ = import_bvh(p, intent=label, fps=fps, joint_map=joint_map)
         label = label or m.intent or intent_from_name(_stem(p))
         if label is None:
             raise file_error(p, f"no intent: name it in {folder / SIDECAR} or start the file name with one of "

@@ -170,6 +170,24 @@ def test_issue_skeleton_imports_with_the_source_pose(tmp_path):
     assert np.ptp(kp[:, 9:11, 2]) > 0.1  # the waving arms move
 
 
+def test_a_motion_folder_s_joint_map_names_its_bvh_joints(tmp_path):
+    """``place --motions DIR``: a ``joint_map.json`` in the folder does for its BVH files what
+    ``avatars import --joint-map`` does for one."""
+    from rangebench.bodies.library import load_library
+
+    m = neutral_motion("come to me", 2, 30, fps=30.0)
+    write_skeleton_bvh(tmp_path / "come_to_me_1.bvh", m, {**ISSUE, "left_elbow": "Bone_07", "left_wrist": "Bone_08"})
+    with pytest.raises(RangebenchError, match="left_elbow"):
+        load_library(tmp_path)
+    (tmp_path / "joint_map.json").write_text(json.dumps({"left_shoulder": "UpperArm_L", "left_elbow": "Bone_07",
+                                                         "left_wrist": "Bone_08"}))
+    lib = load_library(tmp_path)
+    assert lib.intents == ("come to me",) and lib.pick("come to me", 0)[0] == "come_to_me_1.bvh"
+    (tmp_path / "joint_map.json").write_text("{")
+    with pytest.raises(RangebenchError, match="joint_map.json"):
+        load_library(tmp_path)
+
+
 def test_all_zero_offsets_take_the_skeleton_from_the_position_channels(tmp_path):
     """6 channels on every bone and every OFFSET 0 0 0: the rest skeleton (units, up axis)
     comes from the first frame's local positions, and the body follows the channels."""
