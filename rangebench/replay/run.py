@@ -147,8 +147,11 @@ def _eval_stride(path: Path) -> int:
     man = path / rf.EVAL_MANIFEST
     if not man.exists():
         return 1
-    stride = (rf.read_json(man, "eval manifest").get("detections_cache") or {}).get("key", {}).get("stride", 1)
-    if not isinstance(stride, int) or stride < 1:
+    doc = rf.read_json(man, "eval manifest")
+    cache = doc.get("detections_cache") if isinstance(doc, dict) else None
+    key = cache.get("key") if isinstance(cache, dict) else None
+    stride = key.get("stride", 1) if isinstance(key, dict) else 1
+    if not isinstance(stride, int) or isinstance(stride, bool) or stride < 1:
         raise file_error(man, f"detections_cache.key.stride: expected an integer >= 1, got {stride!r}")
     return stride
 
