@@ -314,8 +314,10 @@ CASES = [
     Case("srt-altitude-m-nan", lambda d, r: ["telemetry", "info", _write(d / "m2.SRT", SRT_NO_HEIGHT),
                                              "--altitude-m", "nan"],
          r"--altitude-m: expected the height flown above the ground in \(0, 50000\] m, got nan"),
-    Case("srt-not-utf8", lambda d, r: ["telemetry", "info", _write(d / "a.SRT", b"\xff\xfe\x00\x01-->")],
-         r"a\.SRT: not a text subtitle file"),
+    Case("srt-not-utf8", lambda d, r: ["telemetry", "info", _write(d / "a.SRT", b"\xc3\x28\x00\x01-->")],
+         r"a\.SRT: not a text subtitle file \(\.SRT\): it is not UTF-8 or UTF-16 text"),
+    Case("srt-bad-utf16", lambda d, r: ["telemetry", "info", _write(d / "a.SRT", b"\xff\xfe\x00\x01-->")],
+         r"a\.SRT: not a text subtitle file \(\.SRT\): it is not UTF-16 text \(its byte-order mark says so\)"),
     # --- scene configs
     Case("scene-name-dotdot", lambda d, r: ["scenes", "info", _scene(d, name="..")],
          r"bad\.yaml: name: expected a folder name that does not start with '\.' \(a scene name is no path\), got '\.\.'"),
