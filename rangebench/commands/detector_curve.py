@@ -11,7 +11,7 @@ from rangebench.commands._common import JSON_OPTION, emit, out_console
 
 
 def register(app: typer.Typer) -> None:
-    from rangebench.detect.backend import DetectorConfig, operating_conf
+    from rangebench.detect.backend import DetectorConfig
 
     D = DetectorConfig()
 
@@ -49,8 +49,7 @@ def register(app: typer.Typer) -> None:
         from rangebench.runio import runs_root
 
         models = [model] + [None if m == "default" else m for m in (also_model or [])]
-        dets = [load_detector(DetectorConfig(model=m, backend=backend, imgsz=imgsz, conf=operating_conf(m)))
-                for m in models]
+        dets = [load_detector(DetectorConfig(model=m, backend=backend, imgsz=imgsz)) for m in models]
         b = [s.strip() for s in bodies.split(",") if s.strip()]
         i = [s.strip() for s in intents.split(",") if s.strip()]
         y = [float(s) for s in yaws.split(",") if s.strip()]

@@ -255,7 +255,7 @@ def unmatched_table(u: dict) -> Table:
 
 def register(app: typer.Typer) -> None:
     # The option defaults are the detect module's config defaults (one source of truth).
-    from rangebench.detect.backend import DetectorConfig, operating_conf
+    from rangebench.detect.backend import DetectorConfig
     from rangebench.detect.tiling import TileConfig
 
     D, T = DetectorConfig(), TileConfig()
@@ -317,7 +317,6 @@ def register(app: typer.Typer) -> None:
         except ValueError as e:
             raise RangebenchError(f"--tile/--overlap: {e}") from None
         device = detector_device(device, backend, model, ray)  # before any work: no GPU here is one line
-        conf = operating_conf(model) if conf is None else conf
         det = DetectorConfig(model=model, backend=backend, imgsz=imgsz, conf=conf, batch=batch,
                              trust_model_code=trust_model_code, precision=precision, device=device)
         opts = EvalOptions(run=Path(run), bins=bins, detector=det, tiles=tiles,

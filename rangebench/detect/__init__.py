@@ -8,7 +8,7 @@ Public API::
     dets = sweep_frame(det, frame_rgb, TileConfig()) # PoseDetections in frame pixels
     for i, dets in sweep_video(det, "composite.mp4", TileConfig(), stride=2): ...
 
-- ``DetectorConfig(model=None, backend="openvino"|"torch"|"onnx", imgsz=640, conf=0.25,
+- ``DetectorConfig(model=None, backend="openvino"|"torch"|"onnx", imgsz=640, conf=None (the model's own: 0.25, far 0.5),
   iou=0.6, batch=8, device="cpu", precision="auto"|"f32"|"int8", threads=None)``; ``load_detector(cfg) -> PoseDetector``. A missing
   model is a ``RangebenchError`` naming it (checked before ultralytics, which would try
   to download). ONNX/OpenVINO exports of ``.pt`` weights are made once and cached in

@@ -49,7 +49,8 @@ class DetectorConfig:
     runs on its own format. Default ``openvino``: the same detections as torch here
     (every detection matched, IoU 0.99, scores within 0.02) at 3-5x the speed on this
     CPU; ``torch`` runs the weights as they are. ``imgsz``: model input side for tiles. ``conf``/``iou``:
-    score threshold and NMS IoU. ``batch``: tiles per forward call. ``precision``:
+    score threshold and NMS IoU; ``conf=None`` is the model's own (``operating_conf``: 0.25, or the
+    threshold a shipped model's training record states, ``far`` 0.5). ``batch``: tiles per forward call. ``precision``:
     ``"auto"`` lets OpenVINO choose (bf16 on CPUs with AMX/AVX512-BF16, about 2.5x faster
     than f32 there, scores within ~0.01), ``"f32"`` forces full precision, ``"int8"`` runs
     an INT8 model quantised on calibration frames (OpenVINO only; ``detect.int8``); torch
@@ -66,7 +67,7 @@ class DetectorConfig:
     model: str | None = None
     backend: str = "openvino"
     imgsz: int = 640
-    conf: float = 0.25
+    conf: float | None = None
     iou: float = 0.6
     batch: int = 8
     device: str = "cpu"
@@ -87,6 +88,8 @@ class DetectorConfig:
             raise field_error("precision", f"int8 needs the openvino backend, got {self.backend!r}")
         if int(self.imgsz) < 32 or int(self.imgsz) % 32:
             raise field_error("imgsz", f"expected a multiple of 32 (>= 32), got {self.imgsz}")
+        if self.conf is None:
+            object.__setattr__(self, "conf", operating_conf(self.model))
         if not 0 <= self.conf < 1 or not 0 < self.iou <= 1:
             raise RangebenchError(f"conf must be in [0, 1) and iou in (0, 1], got conf={self.conf}, iou={self.iou}")
         if int(self.batch) < 1:

@@ -264,11 +264,13 @@ def test_a_shipped_model_runs_at_its_own_threshold_unless_told(evaluated, tmp_pa
     (chosen on validation data), and metrics.json says so; ``--conf`` still wins."""
     import shutil
 
-    from rangebench.detect.backend import DEFAULT_CONF, operating_conf
+    from rangebench.detect.backend import DEFAULT_CONF, DetectorConfig, operating_conf
     from rangebench.evaluate.compare import run_label
 
     _, run, _, _ = evaluated
     assert operating_conf(None) == DEFAULT_CONF == 0.25 and operating_conf("far") != DEFAULT_CONF
+    assert DetectorConfig().conf == 0.25 and DetectorConfig(model="far").conf == operating_conf("far")  # the API too
+    assert DetectorConfig(model="far", conf=0.3).conf == 0.3
     for extra, conf in (((), operating_conf("far")), (("--conf", "0.3"), 0.3)):
         d = tmp_path / f"run_{conf}"
         shutil.copytree(run, d)
