@@ -48,11 +48,7 @@ def detector_curve_figure(doc: dict, path: str | Path) -> Path:
     conf = _conf_label(doc).replace(" conf", ", conf")
     fig.suptitle(f"detector curve: {doc['model']} ({doc['backend']}, imgsz {doc['imgsz']}{conf}), "
                  f"{doc['n_samples']} rendered avatars", fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 _STYLE = {"avatar": ("o", "-"), "real cutout": ("^", "--"), "rendered cutout": ("s", ":"), "cutout": ("s", ":")}
@@ -107,14 +103,21 @@ def detector_curves_figure(docs: list[dict], path: str | Path) -> Path:
     n = ", ".join(f"{k} {v['n_samples']}" for k, v in (docs[0].get("kinds") or {}).items())
     fig.suptitle(f"detector curves on the same samples ({n or str(docs[0]['n_samples']) + ' avatars'}), "
                  f"imgsz {docs[0]['imgsz']}", fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path)
 
 
 def _conf_label(doc: dict) -> str:
     """`` conf 0.5`` when the curve was measured at another score threshold than 0.25."""
     conf = doc.get("conf")
     return "" if conf in (None, 0.25) else f" conf {conf:g}"
+
+
+def _save(fig, path: str | Path) -> Path:
+    """Lay out, write the PNG atomically (never a half-written file under the name), close."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return Path(path)
